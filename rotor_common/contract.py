@@ -324,10 +324,10 @@ class FrameHeader:
         """
         if len(head) < 1:
             raise ContractError('frame header missing (data_offset is 0)')
-        version = head[0]
+        version = float(head[0])
         if not math.isfinite(version) or int(version) not in HEADER_FIELDS:
             raise ContractError(
-                f'unknown frame header version {version!r}; this decoder knows '
+                f'unknown frame header version {version:g}; this decoder knows '
                 f'{sorted(HEADER_FIELDS)}'
             )
         version = int(version)
