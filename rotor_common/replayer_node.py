@@ -20,6 +20,7 @@ import threading
 import time
 from typing import Any, Sequence
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -152,7 +153,7 @@ class ReplayerNode(Node):
                     break
                 sent = {}
             self.all_acked = all(
-                p.wait_for_all_acked(timeout_sec=self.wait_timeout) for p in self.publishers_by_topic.values()
+                p.wait_for_all_acked(Duration(nanoseconds=int(self.wait_timeout * 1e9))) for p in self.publishers_by_topic.values()
             )
             elapsed = time.monotonic() - t0
             counts = ', '.join(f'{k}: {v}' for k, v in self.published.items())
@@ -165,6 +166,9 @@ class ReplayerNode(Node):
         except BagError as exc:
             self.get_logger().error(str(exc))
             self.exit_code = 2
+        except Exception as exc:  # keep the node alive to report it; never die silently in a thread
+            self.get_logger().error(f'replay failed: {type(exc).__name__}: {exc}')
+            self.exit_code = 1
         finally:
             self.done = True
 
