@@ -7,7 +7,10 @@ subscribes with ``raw=True`` and writes the CDR bytes untouched to a rosbag2 bag
 QoS, as rosbag2 does it: the subscription is RELIABLE only if every publisher offers
 RELIABLE, and TRANSIENT_LOCAL only if every publisher offers it, so it connects to every
 publisher and late-joining latched data (``rig/config``) is still recorded.  The reader
-queue is deep (``queue_depth``) so that a burst does not overrun it while the bag writes.
+queue is KEEP_ALL by default (``queue_depth`` 0), so a burst never overruns it while the bag
+writes: a RELIABLE publisher is then held back by flow control rather than losing samples at
+the recorder.  Loss can still happen at a KEEP_LAST publisher whose history a burst
+overruns before the samples are acknowledged; see the README's QoS section for figures.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from .bag.writer import STORAGES
 from .ros import declare, run_node
 
 DEFAULT_EXCLUDE = r'^/(rosout|parameter_events)$'
+#: Messages taken per callback beyond the one the executor delivered.
+DRAIN_MAX = 256
 
 
 def default_bag_path(prefix: str = 'rubmon') -> Path:
@@ -59,12 +64,16 @@ def offered_qos(infos: Sequence[Any]) -> list[dict[str, Any]]:
 
 
 def adapted_qos(infos: Sequence[Any], depth: int) -> QoSProfile:
-    """The subscription profile that matches every publisher in ``infos`` (rosbag2's rule)."""
+    """The subscription profile that matches every publisher in ``infos`` (rosbag2's rule).
+
+    ``depth`` 0 means KEEP_ALL: a RELIABLE reader then never drops a sample it received; if the
+    recorder falls behind, DDS flow control holds the samples back instead.
+    """
     reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
+        history=HistoryPolicy.KEEP_ALL if depth == 0 else HistoryPolicy.KEEP_LAST,
+        depth=depth or 1,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
@@ -92,7 +101,7 @@ class RecorderNode(Node):
         max_duration = declare(self, 'max_bag_duration', 0.0, 'Split storage files after this many seconds (0: never)', low=0.0, high=1e9, read_only=True)
         self.flush_interval = declare(self, 'flush_interval', 0.5, 'Seconds of data at risk on kill -9', low=0.01, high=60.0, read_only=True)
         period = declare(self, 'discovery_period', 0.5, 'Seconds between topic discovery passes', low=0.01, high=60.0, read_only=True)
-        self.queue_depth = declare(self, 'queue_depth', 1000, 'Subscription history depth per topic', low=1, high=100000, read_only=True)
+        self.queue_depth = declare(self, 'queue_depth', 0, 'Subscription history depth per topic (0: KEEP_ALL)', low=0, high=1000000, read_only=True)
         self.duration = declare(self, 'duration', 0.0, 'Stop after this many seconds (0: run until SIGINT/SIGTERM)', low=0.0, high=1e9, read_only=True)
         try:
             self.regex = re.compile(regex) if regex else None
@@ -163,6 +172,18 @@ class RecorderNode(Node):
     def _on_message(self, tid: int, topic: str, data: bytes) -> None:
         self.writer.write(tid, time.time_ns(), data)
         self.counts[topic] += 1
+        # The executor costs far more per message than the bag write does (its wait-set
+        # rebuild dominates at >1000 frames/s), so drain what is already queued on this
+        # subscription in one go, the way the executor itself takes a message.  Bounded, so
+        # timers and other topics still get their turn.
+        sub = self.subscriptions_by_topic[topic][0]
+        for _ in range(DRAIN_MAX):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return
+            self.writer.write(tid, time.time_ns(), taken[0])
+            self.counts[topic] += 1
 
     def _tick(self) -> None:
         self.writer.flush()
