@@ -120,8 +120,7 @@ class RecorderNode(Node):
         self.done = False
         self.exit_code = 0
         self.discover()
-        self.create_timer(period, self.discover)
-        self.create_timer(self.flush_interval, self._tick)
+        self._timers_own = [self.create_timer(period, self.discover), self.create_timer(self.flush_interval, self._tick)]
         self.get_logger().info(f'Recording to {self.path}')
 
     def wanted(self, topic: str) -> bool:
@@ -136,7 +135,7 @@ class RecorderNode(Node):
     def discover(self) -> None:
         """Subscribe to every selected topic that has publishers and is not recorded yet."""
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.subscriptions_by_topic or not self.wanted(topic):
+            if topic in self.counts or not self.wanted(topic):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
@@ -191,7 +190,12 @@ class RecorderNode(Node):
             self.done = True
 
     def close(self) -> None:
-        """Finalize the bag (idempotent)."""
+        """Stop recording and finalize the bag (idempotent)."""
+        for timer in self._timers_own:
+            timer.cancel()
+        for sub, _ in self.subscriptions_by_topic.values():
+            self.destroy_subscription(sub)
+        self.subscriptions_by_topic.clear()
         if not self.writer.closed:
             self.writer.close()
             total = self.writer.message_count
