@@ -5,8 +5,10 @@ This is the only module of :mod:`rotor_common` that imports rclpy at module leve
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -53,6 +55,21 @@ def diag_level(level: int) -> bytes:
     return bytes([level])
 
 
+#: Fast DDS profile with prompt retransmission (see the file's comment).
+DDS_PROFILE = Path(__file__).resolve().parent / 'config' / 'fastdds.xml'
+
+
+def use_dds_profile() -> None:
+    """Point Fast DDS at :data:`DDS_PROFILE` unless the user chose a profile or opted out.
+
+    Must run before the first ``rclpy.init`` of the process.
+    """
+    if os.environ.get('RUBMON_DDS_PROFILE', '1') == '0':
+        return
+    if DDS_PROFILE.is_file():
+        os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(DDS_PROFILE))
+
+
 def run_node(
     factory: Callable[[Context], Node],
     args: Sequence[str] | None = None,
@@ -70,6 +87,7 @@ def run_node(
     message, without a traceback.
     """
     argv = list(sys.argv if args is None else args)
+    use_dds_profile()
     ctx = Context()
     rclpy.init(args=argv, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     stop = {'flag': False}
