@@ -32,7 +32,7 @@ from . import contract as C
 from .bag import bag_info, read_frames
 from .recorder_node import RecorderNode
 from .replayer_node import ReplayerNode
-from .ros import qos_profile
+from .ros import qos_profile, stop_graph
 from .synthetic import synthetic_frames
 
 
@@ -132,14 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'[demo] done.  Bag: {bag}   (report: arrives with the report issue)')
         return 0 if ok and got == list(range(frames)) and rep.all_acked else 1
     finally:
-        for node in nodes:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
-            ex.remove_node(node)
-            node.destroy_node()
-        ex.shutdown()
-        rclpy.try_shutdown(context=ctx)
+        stop_graph(ex, nodes, ctx)
 
 
 if __name__ == '__main__':

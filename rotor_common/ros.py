@@ -70,6 +70,20 @@ def use_dds_profile() -> None:
         os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(DDS_PROFILE))
 
 
+def stop_graph(executor: SingleThreadedExecutor, nodes: Sequence[Node], context: Context | None = None) -> None:
+    """Close (``node.close()`` if it has one), remove and destroy ``nodes``, shut down the
+    executor, then the context if given.  Use in ``finally``."""
+    for node in nodes:
+        close = getattr(node, 'close', None)
+        if close is not None:
+            close()
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    if context is not None:
+        rclpy.try_shutdown(context=context)
+
+
 def run_node(
     factory: Callable[[Context], Node],
     args: Sequence[str] | None = None,
@@ -114,14 +128,7 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=ctx)
+        stop_graph(executor, [node] if node is not None else [], ctx)
         for s, h in old.items():
             signal.signal(s, h)
     return code

@@ -10,6 +10,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+from rotor_common.ros import stop_graph
+
 
 @pytest.fixture
 def context() -> Iterator[Context]:
@@ -29,13 +31,7 @@ def executor(context: Context) -> Iterator[SingleThreadedExecutor]:
     try:
         yield ex
     finally:
-        for node in list(ex.get_nodes()):
-            ex.remove_node(node)
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        ex.shutdown()
+        stop_graph(ex, list(ex.get_nodes()))
 
 
 @pytest.fixture
