@@ -3,9 +3,9 @@
 The integrator runs at ``fs * oversample`` (default 5120 Hz x 10 = 51.2 kHz).  Published
 signals are low-pass filtered and taken down to ``fs`` as a DAQ's anti-alias filter would:
 
-- a linear-phase FIR, ``scipy.signal.firwin(12 * oversample + 1, 0.4 * fs, window=('kaiser', 10))``
-  at the internal rate: passband gain 1 within 1e-4 up to 0.2 fs (1024 Hz at 5120 Hz, i.e. 8X
-  at 7680 rpm), attenuation > 90 dB from the output Nyquist frequency 0.5 fs on;
+- a linear-phase Kaiser FIR at the internal rate (``scipy.signal.kaiserord`` + ``firwin``, 201
+  taps at 10x): passband gain 1 within 1e-4 up to 0.2 fs (1024 Hz at 5120 Hz, i.e. 8X at
+  7680 rpm), attenuation >= 90 dB from the output Nyquist frequency 0.5 fs on;
 - centred (zero phase): output sample k is the filtered signal at exactly t = k / fs, so the
   keyphasor angle, taken unfiltered at the same instant, lines up with the samples.
 
@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import firwin, upfirdn
+from scipy.signal import firwin, kaiserord, upfirdn
 
 from .integrator import COL, N_RAW, condensed_operators, newmark_block, newmark_sweep
 from .model import (
@@ -52,6 +52,24 @@ _FCOLS = np.array([c for _, c in FILTERED])
 
 class SimulationDiverged(ModelError):
     """The integration produced NaN/inf or a runaway amplitude; the state stays at the last good step."""
+
+    def __init__(self, message: str, flags: int = 0) -> None:
+        super().__init__(message)
+        self.flags = flags
+
+
+FLAG_TEXT = {
+    FLAG_CLAMP: 'oil-film clamp reached',
+    FLAG_BACKWARD: 'dry-friction backward whirl (friction reversed in contact)',
+    FLAG_NEWTON: 'Newton iterations did not converge',
+    FLAG_DIVERGED: 'diverged',
+}
+
+
+def describe_flags(flags: int, prefix: str = '') -> str:
+    """Human-readable list of numerical-fault flags ('' when none)."""
+    text = ', '.join(t for f, t in FLAG_TEXT.items() if flags & f)
+    return f'{prefix}{text}' if text else ''
 
 
 @dataclass(frozen=True)
@@ -100,8 +118,15 @@ class SimBlock:
 
 
 def aa_filter(oversample: int, fs: float) -> np.ndarray:
-    """The anti-alias FIR taps at the internal rate (see the module docstring)."""
-    return firwin(12 * oversample + 1, 0.4 * fs, window=('kaiser', 10.0), fs=fs * oversample)
+    """The anti-alias FIR taps at the internal rate (see the module docstring).
+
+    Kaiser design for 92 dB: passband edge 0.2 fs, stopband edge 0.5 fs, cutoff between; the
+    length is rounded up to k * oversample + 1 so that the centre lands on an output sample.
+    """
+    fsi = fs * oversample
+    numtaps, beta = kaiserord(92.0, 0.3 * fs / (fsi / 2))
+    numtaps = ((numtaps - 1) // oversample + 1) * oversample + 1
+    return firwin(numtaps, 0.35 * fs, window=('kaiser', beta), fs=fsi)
 
 
 @dataclass
@@ -240,9 +265,21 @@ class Simulator:
         if flags & FLAG_DIVERGED:
             raise SimulationDiverged(
                 f'simulation diverged at t = {self._n_int * self.dt:.6f} s '
-                f'(NaN or disk beyond 50 x clearance); state kept at the last good step'
+                f'(NaN or disk beyond 50 x clearance{describe_flags(flags & ~FLAG_DIVERGED, prefix="; ")}); '
+                f'state kept at the last good step',
+                flags,
             )
         return flags, iters, out[:done]
+
+    def integrate_raw(self, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Advance ``n_steps`` internal steps and return ``(t, raw)`` unfiltered (RAW_COLUMNS).
+
+        For validation against the reference integrator; use either this or :meth:`step`
+        on one simulator, not both.
+        """
+        t0 = self._n_int * self.dt
+        _, _, raw = self._integrate(n_steps)
+        return t0 + self.dt * np.arange(1, len(raw) + 1), raw
 
     def step(self, n_out: int) -> SimBlock:
         """Simulate and return the next ``n_out`` output samples.
@@ -293,8 +330,8 @@ def _decimate(seg: np.ndarray, taps: np.ndarray, D: int, n_out: int) -> np.ndarr
     """Centred FIR then keep every D-th sample: ``y[k] = sum_i h[i] seg[k D + (L-1) - i]``.
 
     ``seg[0]`` is the first input of output 0's window (its centre minus the delay).  The
-    polyphase ``upfirdn`` computes only the kept outputs; since L - 1 = 12 D, output k sits at
-    ``upfirdn`` index k + 12.
+    polyphase ``upfirdn`` computes only the kept outputs; since L - 1 = j D, output k sits at
+    ``upfirdn`` index k + j.
     """
     lead = (len(taps) - 1) // D
     return upfirdn(taps, seg, 1, D, axis=0)[lead:lead + n_out]
@@ -361,7 +398,9 @@ def sweep(
     delay = (len(taps) - 1) // 2
     n_out = int(round(keep_s * fs))
     n_keep = n_out * oversample + 2 * delay
-    n_settle = max(1, n_settle - delay)
+    # Row s of the kept block is the state after internal step n_settle' + s + 1; output k is
+    # centred on row delay + k D, i.e. at exactly settle_s + k / fs.
+    n_settle = max(1, n_settle - delay - 1)
     raw_names = {'shaft_x': 'x', 'shaft_y': 'y', 'bearing_x': 'vx2', 'bearing_y': 'vy2', 'journal_x': 'x1',
                  'journal_y': 'y1', 'journal_vx': 'vx1', 'journal_vy': 'vy1', 'contact_fx': 'px', 'contact_fy': 'py'}
     keep_cols = np.array([COL[raw_names[c]] for c in SWEEP_COLUMNS] + [COL['contact']])
@@ -375,4 +414,4 @@ def sweep(
     return SweepResult(rpm, fs, signals, contact, flags)
 
 
-__all__ = ['FILTERED', 'Noise', 'SimBlock', 'SimulationDiverged', 'Simulator', 'SweepResult', 'aa_filter', 'concat', 'sweep']
+__all__ = ['FLAG_TEXT', 'describe_flags', 'FILTERED', 'Noise', 'SimBlock', 'SimulationDiverged', 'Simulator', 'SweepResult', 'aa_filter', 'concat', 'sweep']
