@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml
 # (share/ament_index, lib/<pkg>/<exe>) is in .venv exactly as `ros2 run` expects it.
 install: $(STAMP)
 	$(BIN)/python -m pip install -q --no-deps --no-build-isolation --force-reinstall .
+	$(BIN)/python -m rub_sim_node.warmup
 
 test: install
 	$(BIN)/python -m pytest

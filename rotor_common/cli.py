@@ -1,13 +1,14 @@
 """``rubmon``: the one user CLI.
 
-Subcommands: ``record``, ``replay``, ``bag info``, ``bag reindex``.  Later capabilities add
-theirs with :func:`register`.  Bad input exits with code 2 and a one-line message on stderr,
+Subcommands: ``record``, ``replay``, ``bag info``, ``bag reindex``, and from the capability
+modules in :data:`EXTENSION_MODULES`: ``simulate``, ``sweep``.  Bad input exits with code 2 and a one-line message on stderr,
 never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from typing import Any, Callable, Sequence
 
@@ -136,17 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
     rx.add_argument('bag')
     rx.set_defaults(func=cmd_bag_reindex)
 
-    for hook in _EXTENSIONS:
-        hook(sub)
+    for module in EXTENSION_MODULES:
+        importlib.import_module(module).add_commands(sub)
     return parser
 
 
-_EXTENSIONS: list[Callable[[Any], None]] = []
-
-
-def register(hook: Callable[[Any], None]) -> None:
-    """Let a later capability add subcommands: ``hook(subparsers)``."""
-    _EXTENSIONS.append(hook)
+#: Modules that add subcommands with ``add_commands(subparsers)`` (heavy imports stay inside
+#: their command functions, so ``rubmon --help`` stays fast).
+EXTENSION_MODULES = ('rub_sim_node.cli',)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

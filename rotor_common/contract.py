@@ -232,12 +232,27 @@ RIG_CONFIG = TopicSpec(
     'JSON machine and sensor metadata (clearance, stator centre, critical speed, sensors, source).',
 )
 
+# Optional simulator outputs (rub_sim_node, off by default): same frame layout.
+SIM_JOURNAL_DISPLACEMENT = TopicSpec(
+    'sim/journal/displacement', FLOAT64_MULTIARRAY, 'samples', FRAME_QOS, 'm', ('x', 'y'),
+    'fs/N per s', 'Simulator only: journal X/Y displacement (absolute).',
+)
+SIM_JOURNAL_VELOCITY = TopicSpec(
+    'sim/journal/velocity', FLOAT64_MULTIARRAY, 'samples', FRAME_QOS, 'm/s', ('x', 'y'),
+    'fs/N per s', 'Simulator only: journal X/Y velocity.',
+)
+SIM_CONTACT_FORCE = TopicSpec(
+    'sim/contact/force', FLOAT64_MULTIARRAY, 'samples', FRAME_QOS, 'N', ('x', 'y', 'contact'),
+    'fs/N per s', 'Simulator only: rub force on the disk (x, y) and the contact flag (0/1).',
+)
+
 #: Every topic of the contract, by default name.
 TOPICS: Mapping[str, TopicSpec] = {
     t.name: t
     for t in (
         SHAFT_DISPLACEMENT, BEARING_VELOCITY, SPEED, FVS_SHAFT, FVS_BEARING,
         RUB_SEVERITY, DIAGNOSTICS, RIG_CONFIG,
+        SIM_JOURNAL_DISPLACEMENT, SIM_JOURNAL_VELOCITY, SIM_CONTACT_FORCE,
     )
 }
 #: Sample-frame topics: each is an X/Y pair of the same plane.
@@ -252,10 +267,12 @@ def spec_for(topic: str) -> TopicSpec | None:
     >>> spec_for('/chatter') is None
     True
     """
+    best = None
     for name, spec in TOPICS.items():
         if topic == name or topic.endswith('/' + name.lstrip('/')):
-            return spec
-    return None
+            if best is None or len(name) > len(best.name):
+                best = spec
+    return best
 
 
 # --------------------------------------------------------------------------- header

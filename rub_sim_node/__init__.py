@@ -1,1 +1,1 @@
-"""ROS 2 package `rub_sim_node` of rubmon (its ament index entry is installed; its node lands with its own issue)."""
+"""ROS 2 package `rub_sim_node`: the rotor rub-impact simulator (pure core: model, integrator, simulator; node: node.py)."""

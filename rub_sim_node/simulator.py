@@ -352,7 +352,8 @@ def concat(blocks: list[SimBlock]) -> SimBlock:
 
 @dataclass(frozen=True)
 class SweepResult:
-    """Steady-state signals of a batched sweep: ``signals[name]`` has shape (runs, n) at ``fs``."""
+    """Steady-state signals of a batched sweep: ``signals[name]`` has shape (runs, n) at ``fs``
+    (SWEEP_COLUMNS, plus ``contact``, the contact flag at each sample instant)."""
 
     rpm: np.ndarray
     fs: float
@@ -410,6 +411,7 @@ def sweep(
     newmark_sweep(q0, v0, a0, omegas, n_settle, n_keep, dt, P, Ainv, H, S, Sinv, M, C, keep_cols, out, flags, tol, maxit)
     filt = np.stack([_decimate(out[i, :, :-1], taps, oversample, n_out) for i in range(len(rpm))])
     signals = {name: filt[:, :, j] for j, name in enumerate(SWEEP_COLUMNS)}
+    signals['contact'] = out[:, delay + oversample * np.arange(n_out), -1] > 0.5
     contact = out[:, delay:n_keep - delay, -1].mean(axis=1)
     return SweepResult(rpm, fs, signals, contact, flags)
 

@@ -33,7 +33,7 @@ PREFIX = Path(sys.prefix)
 #: Every ROS package this distribution installs.
 PACKAGES = ('rotor_common', 'rub_sim_node', 'fvs_node', 'diagnosis_node', 'sensor_bridge')
 #: The real executables per package.  Each issue that delivers a node adds it here.
-EXECUTABLES = {'rotor_common': {'record', 'replay'}}
+EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}}
 
 
 def ament_env() -> dict[str, str]:
@@ -190,3 +190,28 @@ def test_bad_parameter_exits_2_with_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count('\n') == 0 and 'no such bag directory' in proc.stderr
     assert 'Traceback' not in proc.stderr + proc.stdout
+
+
+@pytest.mark.parametrize('how', ['ros2 run', 'console script'])
+def test_rub_sim_node_comes_up_and_publishes(context, executor, namespace, how):
+    """`ros2 run rub_sim_node rub_sim_node --ros-args ...` (and `rub_sim_node --ros-args ...`) comes
+    up in a namespace, publishes contract frames, and exits 0 on SIGINT."""
+    exe = str(resolve('rub_sim_node', 'rub_sim_node')) if how == 'ros2 run' else str(PREFIX / 'bin' / 'rub_sim_node')
+    name = f'sim_{uuid.uuid4().hex[:8]}'
+    proc = _start([exe, '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}', '-p', 'rpm:=1800.0',
+                   '-p', 'pacing:=afap'])
+    got: list[C.Frame] = []
+    try:
+        probe = Node('probe', namespace=namespace, context=context)
+        executor.add_node(probe)
+        probe.create_subscription(Float64MultiArray, C.SHAFT_DISPLACEMENT.name, lambda m: got.append(C.decode_frame(m)),
+                                  qos_profile(C.FRAME_QOS))
+        _node_up(executor, probe, name, timeout=60)
+        spin_until(executor, lambda: len(got) >= 5, timeout=60, what='5 frames')
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert got[0].header.speed == pytest.approx(1800 * 2 * 3.141592653589793 / 60)

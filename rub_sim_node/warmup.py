@@ -1,0 +1,27 @@
+"""Compile the numba kernels into their on-disk cache (run by ``make install``).
+
+A fresh install otherwise pays the compilation (several seconds) on the first frame of the
+first run; afterwards every process loads the kernels from the cache.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+def main() -> int:
+    t0 = time.perf_counter()
+    import numpy as np
+
+    from .model import RotorParams, SpeedProfile
+    from .simulator import Simulator, sweep
+
+    Simulator(RotorParams(), SpeedProfile.constant(1500.0)).run(0.01)
+    sweep(RotorParams(), np.array([1500.0, 1600.0]), settle_s=0.01, keep_s=0.01)
+    print(f'rub_sim_node: numba kernels compiled and cached in {time.perf_counter() - t0:.1f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
