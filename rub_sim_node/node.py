@@ -102,7 +102,7 @@ class RubSimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.publish_config()
         period = self.frame_size / self.fs
-        self._timer = self.create_timer(min(period / 4, 0.05) if self.pacing == 'realtime' else 0.0, self._tick)
+        self._timer = self.create_timer(min(period / 20, 0.005) if self.pacing == 'realtime' else 0.0, self._tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(
             f'rub_sim_node: {self.pacing}, fs {self.fs:g} Hz, N {self.frame_size}, dt 1/{self.fs * oversample:g} s, '
