@@ -71,14 +71,26 @@ class ModelError(ValueError):
     """Invalid parameters, or a simulation that cannot continue (divergence, NaN)."""
 
 
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ModelError(f'parameter {name!r} must be a finite number > 0, got {value!r}')
+#: Valid range of every scalar parameter (inclusive), SI units.  RotorParams validates
+#: against it and rub_sim_node publishes it as the ROS parameter descriptor's range.
+RANGES: dict[str, tuple[float, float]] = {
+    'disk_mass': (1e-3, 1e5), 'journal_mass': (1e-3, 1e5), 'housing_mass': (1e-3, 1e6),
+    'shaft_stiffness': (1.0, 1e12), 'shaft_damping': (0.0, 1e8),
+    'support_stiffness_x': (1.0, 1e13), 'support_stiffness_y': (1.0, 1e13),
+    'support_damping_x': (0.0, 1e8), 'support_damping_y': (0.0, 1e8),
+    'contact_stiffness': (1.0, 1e12), 'clearance_m': (1e-7, 0.1),
+    'bearing_clearance_m': (1e-7, 0.01), 'bearing_length_m': (1e-4, 1.0), 'bearing_radius_m': (1e-4, 1.0),
+    'viscosity_pa_s': (1e-5, 10.0), 'eccentricity_m': (0.0, 1.0), 'friction': (0.0, 1.0),
+    'disk_radius_m': (1e-6, 10.0), 'plate_angle_rad': (-2 * math.pi, 2 * math.pi),
+    'plate_clearance_m': (1e-7, 0.1), 'stator_ref_rpm': (60.0, 1e5), 'gravity': (0.0, 100.0),
+    'ramp_s': (0.0, 10.0), 'max_eccentricity_ratio': (0.5, 0.999999), 'friction_v_eps': (1e-9, 10.0),
+}
 
 
-def _nonnegative(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ModelError(f'parameter {name!r} must be a finite number >= 0, got {value!r}')
+def _check_range(name: str, value: float) -> None:
+    lo, hi = RANGES[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not lo <= value <= hi:
+        raise ModelError(f'parameter {name!r} must be a finite number in [{lo:g}, {hi:g}], got {value!r}')
 
 
 @dataclass(frozen=True)
@@ -120,32 +132,16 @@ class RotorParams:
     linear_bearing_c: tuple[float, float] = (2.0e3, 2.0e3)   #: cb_x, cb_y for 'linear', N s/m
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ('rub_mode', 'bearing_model'):
-                continue
-            if f.name in ('linear_bearing_k', 'linear_bearing_c'):
-                if len(v) != 2:
-                    raise ModelError(f'parameter {f.name!r} must have 2 values')
-                for x in v:
-                    _positive(f.name, float(x))
-                continue
-            if f.name in ('friction', 'plate_angle_rad', 'ramp_s', 'gravity'):
-                if f.name == 'plate_angle_rad':
-                    if not math.isfinite(v):
-                        raise ModelError(f"parameter 'plate_angle_rad' must be finite, got {v!r}")
-                else:
-                    _nonnegative(f.name, v)
-                continue
-            _positive(f.name, v)
+        for name, (lo, hi) in RANGES.items():
+            _check_range(name, getattr(self, name))
+        for name in ('linear_bearing_k', 'linear_bearing_c'):
+            v = getattr(self, name)
+            if len(v) != 2 or not all(math.isfinite(float(x)) and float(x) > 0 for x in v):
+                raise ModelError(f'parameter {name!r} must be 2 finite values > 0, got {v!r}')
         if self.rub_mode not in RUB_MODES:
             raise ModelError(f"parameter 'rub_mode' must be one of {', '.join(RUB_MODES)}, got {self.rub_mode!r}")
         if self.bearing_model not in BEARING_MODELS:
             raise ModelError(f"parameter 'bearing_model' must be one of {', '.join(BEARING_MODELS)}, got {self.bearing_model!r}")
-        if not self.max_eccentricity_ratio < 1:
-            raise ModelError("parameter 'max_eccentricity_ratio' must be < 1")
-        if self.friction > 1.0:
-            raise ModelError(f"parameter 'friction' must be <= 1, got {self.friction}")
 
     # -- persistence
 
@@ -635,7 +631,7 @@ class SpeedProfile:
 
 
 __all__ = [
-    'BEARING_MODELS', 'Equilibrium', 'FLAG_BACKWARD', 'FLAG_CLAMP', 'FLAG_DIVERGED', 'FLAG_NEWTON',
+    'RANGES', 'BEARING_MODELS', 'Equilibrium', 'FLAG_BACKWARD', 'FLAG_CLAMP', 'FLAG_DIVERGED', 'FLAG_NEWTON',
     'ModelError', 'RUB_MODES', 'RotorParams', 'SpeedProfile', 'film_force', 'first_critical_speed_rpm',
     'linearised_system', 'mass_matrix', 'nonlinear_forces', 'oil_film', 'pack', 'static_equilibrium',
     'stator_centre', 'stiffness_damping',

@@ -33,7 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from rotor_common import contract as C
 from rotor_common.ros import declare, diag_level, qos_profile, run_node
 
-from .model import ModelError, RotorParams, SpeedProfile, first_critical_speed_rpm
+from .model import BEARING_MODELS, RANGES, RUB_MODES, ModelError, RotorParams, SpeedProfile, first_critical_speed_rpm
 from .simulator import Noise, SimulationDiverged, Simulator, describe_flags
 
 #: RotorParams fields that are not mirrored as scalar ROS parameters.
@@ -53,9 +53,10 @@ class RubSimNode(Node):
             if f.name in _TUPLE_FIELDS:
                 continue
             value = getattr(base, f.name)
-            choices = {'rub_mode': ('annular', 'plate', 'off'), 'bearing_model': ('oil', 'linear')}.get(f.name)
+            choices = {'rub_mode': RUB_MODES, 'bearing_model': BEARING_MODELS}.get(f.name)
+            lo, hi = RANGES.get(f.name, (None, None))
             declare(self, f.name, float(value) if isinstance(value, (int, float)) else value,
-                    f'model parameter {f.name} (SI units; see rub_sim_node/model.py)', choices=choices)
+                    f'model parameter {f.name} (SI units; see rub_sim_node/model.py)', choices=choices, low=lo, high=hi)
         self.fs = declare(self, 'fs', 5120.0, 'Output sample rate, Hz', low=100.0, high=1e6, read_only=True)
         self.frame_size = declare(self, 'frame_size', 1024, 'Samples per frame (N)', low=16, high=1 << 20, read_only=True)
         oversample = declare(self, 'oversample', 10, 'Integrator steps per output sample (dt = 1/(fs*oversample))', low=1, high=100, read_only=True)

@@ -157,9 +157,11 @@ def test_qos_choices_are_validated():
 
 
 def test_pure_core_does_not_import_rclpy():
-    """The contract, bag layer and synthetic signals work without rclpy."""
+    """The contract, bag layer, synthetic signals, CLI parser and the simulator core work without rclpy."""
     code = (
         'import sys, rotor_common.contract, rotor_common.bag, rotor_common.synthetic, rotor_common.cli; '
+        'import rub_sim_node.model, rub_sim_node.integrator, rub_sim_node.simulator, rub_sim_node.reference; '
+        'rotor_common.cli.build_parser(); '
         'sys.exit(1 if "rclpy" in sys.modules else 0)'
     )
     assert subprocess.run([sys.executable, '-c', code], check=False).returncode == 0
