@@ -31,6 +31,7 @@ bench: install
 	$(BIN)/python bench/bench_codec.py
 	$(BIN)/python bench/bench_recorder.py
 	$(BIN)/python bench/bench_replay.py
+	$(BIN)/python bench/bench_sim.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
