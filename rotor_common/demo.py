@@ -1,14 +1,16 @@
 """``make demo``: the main job, with the parts of the graph that exist so far.
 
-Today (foundation only) it runs, in one process on one rclpy executor:
+Today (foundation and simulator) it runs, in one process on one rclpy executor:
 
-    synthetic X/Y source (contract frames at the rig rate) -> recorder -> bags/demo-<time>/
+    rub_sim_node (scripted scenario, as fast as possible) -> recorder -> bags/demo-<time>/
 
-then closes the bag, prints ``rubmon bag info``, reads the frames back offline with the
-library reader, checks them against the source (sequence, sample index, samples), and
-replays the bag as fast as possible into a counting subscriber.  When the simulator,
-FVS, diagnosis and report land, this module runs sim -> fvs -> diagnosis -> recorder and
-writes the report instead of the synthetic source.
+Scenario: a run-up from 600 to 3000 rpm in 10 s, a coast-down to 1800 rpm, then a steady
+phase at 1800 rpm; at 5 s of simulated time the clearance closes from 0.12 to 0.10 mm (the
+fault plate is adjusted), so the rotor rubs.  Then it closes the bag, prints
+``rubmon bag info``, reads the frames back offline with the library reader and prints a
+timeline (speed, shaft peak-to-peak, housing velocity RMS per second), and replays the bag as
+fast as possible into a counting subscriber.  When FVS, diagnosis and the report land, this
+module adds them to the graph and writes the report.
 """
 
 from __future__ import annotations
@@ -26,43 +28,17 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy
-from std_msgs.msg import Float64, Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from . import contract as C
 from .bag import bag_info, read_frames
 from .recorder_node import RecorderNode
 from .replayer_node import ReplayerNode
-from .ros import qos_profile, stop_graph
-from .synthetic import synthetic_frames
+from .ros import qos_profile, stop_graph, use_dds_profile
 
-
-class SyntheticSource(Node):
-    """Publishes synthetic shaft and bearing frames, speed and rig/config at the rig rate."""
-
-    def __init__(self, frames: int, **kwargs) -> None:
-        super().__init__('synthetic_source', **kwargs)
-        self.shaft = self.create_publisher(Float64MultiArray, C.SHAFT_DISPLACEMENT.name, qos_profile(C.FRAME_QOS))
-        self.bearing = self.create_publisher(Float64MultiArray, C.BEARING_VELOCITY.name, qos_profile(C.FRAME_QOS))
-        self.speed = self.create_publisher(Float64, C.SPEED.name, qos_profile(C.SPEED.qos))
-        config = self.create_publisher(String, C.RIG_CONFIG.name, qos_profile(C.RIG_CONFIG.qos))
-        config.publish(String(data=C.encode_rig_config({'source': 'synthetic', 'fs_hz': 5120.0})))
-        self.frames = synthetic_frames(frames, rpm=1800.0, noise=0.2e-6)
-        self.sent = 0
-        self.done = False
-        self.timer = self.create_timer(1024 / 5120.0, self.tick)
-
-    def tick(self) -> None:
-        try:
-            header, samples = next(self.frames)
-        except StopIteration:
-            self.done = True
-            self.timer.cancel()
-            return
-        self.shaft.publish(C.encode_frame(header, samples))
-        velocity = np.gradient(samples, 1.0 / header.fs, axis=0) * 0.05  # a plausible housing velocity
-        self.bearing.publish(C.encode_frame(header, velocity))
-        self.speed.publish(Float64(data=header.speed))
-        self.sent += 1
+PROFILE = '0:600,10:3000,12:1800,18:1800'
+CLOSE_AT_S = 5.0
+CLOSED_CLEARANCE_M = 0.10e-3
 
 
 def _spin(ex: SingleThreadedExecutor, until, timeout: float) -> None:
@@ -75,42 +51,69 @@ def _spin(ex: SingleThreadedExecutor, until, timeout: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='rubmon-demo')
-    ap.add_argument('--seconds', type=float, default=6.0, help='stream seconds to record')
+    ap.add_argument('--seconds', type=float, default=18.0, help='simulated seconds to record')
     ap.add_argument('--out', type=Path, default=None, help='bag directory (default bags/demo-<time>)')
     a = ap.parse_args(argv)
     bag = a.out or Path('bags') / f'demo-{datetime.now().strftime("%Y%m%d-%H%M%S")}'
-    frames = max(1, int(a.seconds * 5120 / 1024))
 
+    use_dds_profile()
     ctx = Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     nodes: list[Node] = []
     try:
+        from rub_sim_node.node import RubSimNode
+
         rec = RecorderNode(context=ctx, parameter_overrides=[
             Parameter('output', value=str(bag)), Parameter('discovery_period', value=0.05)])
         nodes.append(rec)
         ex.add_node(rec)
-        src = SyntheticSource(frames, context=ctx)
-        nodes.append(src)
-        ex.add_node(src)
-        print(f'[demo] graph: synthetic source -> recorder -> {bag}  ({frames} frames per topic, {a.seconds:.0f} s real time)')
-        _spin(ex, lambda: src.done, timeout=a.seconds + 30)
-        _spin(ex, lambda: rec.counts.get('/shaft/displacement', 0) == src.sent, timeout=10)
+        sim = RubSimNode(context=ctx, parameter_overrides=[
+            Parameter('pacing', value='afap'), Parameter('profile', value=PROFILE),
+            Parameter('duration', value=float(a.seconds)), Parameter('wait_for_subscribers', value=1)])
+        nodes.append(sim)
+        ex.add_node(sim)
+        print(f'[demo] graph: rub_sim_node -> recorder -> {bag}')
+        print(f'[demo] scenario: speed profile {PROFILE} (s:rpm), clearance 0.12 -> '
+              f'{CLOSED_CLEARANCE_M * 1e3:.2f} mm at {CLOSE_AT_S:g} s, {a.seconds:g} s simulated')
+        closed = False
+        t0 = time.monotonic()
+
+        def progress() -> bool:
+            nonlocal closed
+            if not closed and sim.sim.time >= CLOSE_AT_S:
+                sim.set_parameters([Parameter('clearance_m', value=CLOSED_CLEARANCE_M)])
+                closed = True
+            return sim.done
+
+        _spin(ex, progress, timeout=600)
+        frames = sim.seq
+        _spin(ex, lambda: rec.counts.get('/shaft/displacement', 0) == frames, timeout=30)
+        wall = time.monotonic() - t0
         rec.close()
-        print('[demo] bag closed.  rubmon bag info:')
+        print(f'[demo] simulated {a.seconds:g} s in {wall:.1f} s wall ({a.seconds / wall:.0f}x real time); bag closed.')
+        print('[demo] rubmon bag info:')
         print('  ' + bag_info(bag).format().replace('\n', '\n  '))
 
+        per_s: dict[int, dict[str, list]] = {}
         seqs: dict[str, list[int]] = {}
-        rms: dict[str, np.ndarray] = {}
         for topic, _, frame in read_frames(bag):
             seqs.setdefault(topic, []).append(frame.header.seq)
-            rms[topic] = np.sqrt(np.mean(frame.samples**2, axis=0))
-        ok = all(v == list(range(frames)) for v in seqs.values())
-        print(f'[demo] offline read-back: {", ".join(f"{k}: {len(v)} frames" for k, v in seqs.items())}; '
-              f'sequence gap-free: {ok}')
-        print(f'[demo] last frame RMS  shaft x/y = {rms["/shaft/displacement"][0] * 1e6:.1f} / '
-              f'{rms["/shaft/displacement"][1] * 1e6:.1f} um,  bearing x/y = '
-              f'{rms["/bearing/velocity"][0] * 1e3:.2f} / {rms["/bearing/velocity"][1] * 1e3:.2f} mm/s')
+            sec = int(frame.header.stream_time)
+            row = per_s.setdefault(sec, {'rpm': [], 'shaft': [], 'bearing': []})
+            if topic.endswith('shaft/displacement'):
+                row['rpm'].append(frame.header.speed * 60 / (2 * np.pi))
+                row['shaft'].append(np.ptp(frame.samples, axis=0).max())
+            else:
+                row['bearing'].append(np.sqrt(np.mean((frame.samples - frame.samples.mean(axis=0)) ** 2, axis=0)).max())
+        ok = all(v == list(range(len(v))) for v in seqs.values())
+        print(f'[demo] offline read-back: {", ".join(f"{k}: {len(v)} frames" for k, v in seqs.items())}; gap-free: {ok}')
+        print('[demo] timeline     t(s)   rpm   shaft p-p (um)   bearing RMS (mm/s)')
+        for sec in sorted(per_s):
+            r = per_s[sec]
+            print(f'[demo]           {sec:5d}  {np.mean(r["rpm"]):5.0f}   {max(r["shaft"]) * 1e6:8.1f}         '
+                  f'{max(r["bearing"]) * 1e3:8.4f}')
+        frames = len(seqs['/shaft/displacement'])
 
         got: list[int] = []
         sink = Node('demo_sink', context=ctx)
@@ -129,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         dt = time.monotonic() - t0
         print(f'[demo] replay as fast as possible: {len(got)}/{frames} frames back in {dt:.2f} s '
               f'({a.seconds / max(dt, 1e-9):.0f}x real time), all acknowledged: {rep.all_acked}')
-        print(f'[demo] done.  Bag: {bag}   (report: arrives with the report issue)')
+        print(f'[demo] done.  Bag: {bag}   (FVS, diagnosis and the report arrive with their issues)')
         return 0 if ok and got == list(range(frames)) and rep.all_acked else 1
     finally:
         stop_graph(ex, nodes, ctx)

@@ -70,6 +70,7 @@ class RubSimNode(Node):
         noise_relative = declare(self, 'noise_relative', False, 'Noise levels are relative to each channel RMS')
         seed = declare(self, 'seed', 0, 'Noise random seed', low=0, high=2**31 - 1, read_only=True)
         self.publish_extra = declare(self, 'publish_journal_and_contact', False, 'Also publish sim/journal/* and sim/contact/force')
+        self.wait_subs = declare(self, 'wait_for_subscribers', 0, 'Start only when the frame topics have this many subscribers (e.g. a recorder)', low=0, high=1000)
 
         try:
             params = self._model_params(base)
@@ -97,6 +98,7 @@ class RubSimNode(Node):
         self._pending: dict[str, Any] = {}
         self._wall0 = time.monotonic()
         self._paced = 0          # frames published since _wall0
+        self._diag_sim_s = 0
         self._sim_wall = 0.0
         self.done = False
         self.exit_code = 0
@@ -225,12 +227,18 @@ class RubSimNode(Node):
     def _tick(self) -> None:
         if self.done:
             return
+        if self.wait_subs:
+            if min(self.pub_shaft.get_subscription_count(), self.pub_bearing.get_subscription_count()) < self.wait_subs:
+                self._wall0 = time.monotonic()
+                return
+            self.wait_subs = 0
         self._apply_pending()
         if self.error is not None:
             return
         for _ in range(self._frames_due()):
             if self.duration and self.sim.time >= self.duration:
                 self.done = True
+                self._timer.cancel()  # an afap timer (period 0) would otherwise keep the executor busy
                 return
             self.publish_frame()
             if self.error is not None:
@@ -267,6 +275,9 @@ class RubSimNode(Node):
             self.pub_extra[C.SIM_CONTACT_FORCE.name].publish(C.encode_frame(header, cf))
         self.seq += 1
         self._paced += 1
+        if self.pacing == 'afap' and int(self.sim.time) > self._diag_sim_s:
+            self._diag_sim_s = int(self.sim.time)  # afap: also once per simulated second
+            self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name='rub_sim_node: simulation', hardware_id='rub_sim')
