@@ -435,13 +435,24 @@ def _whole_revolutions(z, E, order, q, revs, fs, f1):
     return Zp, Zr, complex(dc)
 
 
-def estimate_f1(x: np.ndarray, y: np.ndarray, fs: float, fmin: float = 5.0, fmax: float = 250.0, pad: int = 8) -> float:
-    """Estimate the running frequency from the signal, Hz (when no speed input exists).
+def estimate_f1(
+    x: np.ndarray,
+    y: np.ndarray,
+    fs: float,
+    *,
+    orders: Sequence[float] = DEFAULT_ORDERS,
+    fmin: float = 5.0,
+    fmax: float = 250.0,
+    pad: int = 8,
+) -> float:
+    """Estimate the running frequency f1 from the signal, Hz (when no speed input exists).
 
-    Takes the strongest line of the full spectrum (|Zp| or |Zr|) between ``fmin`` and ``fmax``
-    in a Hann-windowed, ``pad``-times zero-padded FFT, then refines it by a parabola through the
-    log magnitudes of the peak and its neighbours.  It assumes 1X dominates (unbalance), which
-    holds for the simulator and most machines; with a stronger 2X or 0.5X it returns that line.
+    1. Coarse: the strongest full-spectrum line (forward or reverse) between ``fmin`` and
+       ``fmax`` of a Hann-windowed, ``pad``-times zero-padded FFT, refined by a parabola through
+       the log magnitudes.  It assumes 1X dominates (unbalance).
+    2. Fine: the f1 within one FFT line of the coarse value that minimises the residual of the
+       least-squares fit of ``orders`` (the harmonic model), by bounded Brent search.  For a signal
+       made of harmonics of f1 this is exact; the tests measure the error with noise.
     """
     z = np.asarray(x, float) + 1j * np.asarray(y, float)
     if not np.all(np.isfinite(z)):
@@ -457,12 +468,26 @@ def estimate_f1(x: np.ndarray, y: np.ndarray, fs: float, fmin: float = 5.0, fmax
     if not band.any():
         raise FvsError('no frequency band to estimate f1 in')
     idx = np.flatnonzero(band)[np.argmax(both[band])]
+    delta = 0.0
     if 0 < idx < len(both) - 1:
         a, b, c = np.log(both[idx - 1: idx + 2] + 1e-300)
-        delta = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
-    else:
-        delta = 0.0
-    return float((idx + delta) * fs / M)
+        if (a - 2 * b + c) != 0:
+            delta = 0.5 * (a - c) / (a - 2 * b + c)
+    coarse = float((idx + delta) * fs / M)
+    order = np.asarray(orders, dtype=float)
+    energy = float(np.vdot(z, z).real)
+
+    def residual(f1: float) -> float:
+        E0, Ginv, _ = _ls_operator(tuple(order.tolist()), 2 * np.pi * f1 / fs, n)
+        rhs = np.concatenate([[z.sum()], E0 @ z, np.conj(E0) @ z])
+        return energy - float(np.vdot(rhs, Ginv @ rhs).real)
+
+    line = fs / n
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = max(coarse - line, fmin / 2), coarse + line
+    best = minimize_scalar(residual, bounds=(lo, hi), method='bounded', options={'xatol': 1e-7 * coarse})
+    return float(best.x)
 
 
 @dataclass
