@@ -1,1 +1,1 @@
-"""ROS 2 package `fvs_node` of rubmon (its ament index entry is installed; its node lands with its own issue)."""
+"""ROS 2 package `fvs_node`: full vector spectrum fusion (pure core: fvs.py; node: node.py)."""

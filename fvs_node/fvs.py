@@ -136,7 +136,8 @@ def features(order: np.ndarray, Zp: np.ndarray, Zr: np.ndarray, resolved: np.nda
     phi = (np.angle(Zp) - np.angle(Zr)) / 2
     # fold alpha into [0, pi); (alpha, phi) -> (alpha + m pi, phi + m pi) is the same ellipse
     m = np.floor(alpha / np.pi)
-    alpha = alpha - m * np.pi
+    m = np.where(np.abs(alpha - (m + 1) * np.pi) < 1e-12, m + 1, m)   # round-off just below a multiple of pi
+    alpha = np.abs(alpha - m * np.pi)
     phi = _wrap(phi - m * np.pi)
     flags = np.zeros(len(order), dtype=np.int64)
     scale = np.nanmax(Ra) if np.any(np.isfinite(Ra)) else 0.0

@@ -33,7 +33,7 @@ PREFIX = Path(sys.prefix)
 #: Every ROS package this distribution installs.
 PACKAGES = ('rotor_common', 'rub_sim_node', 'fvs_node', 'diagnosis_node', 'sensor_bridge')
 #: The real executables per package.  Each issue that delivers a node adds it here.
-EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}}
+EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}, 'fvs_node': {'fvs_node'}}
 
 
 def ament_env() -> dict[str, str]:
@@ -215,3 +215,31 @@ def test_rub_sim_node_comes_up_and_publishes(context, executor, namespace, how):
             proc.kill()
     assert proc.returncode == 0, out
     assert got[0].header.speed == pytest.approx(1800 * 2 * 3.141592653589793 / 60)
+
+
+def test_sim_to_fvs_across_processes(context, executor, namespace):
+    """`ros2 run rub_sim_node rub_sim_node` and `ros2 run fvs_node fvs_node` as two processes in one
+    namespace: fvs/shaft spectra arrive, referenced to the simulator's frames, 1X forward at 1500 rpm."""
+    procs = [
+        _start([str(resolve('rub_sim_node', 'rub_sim_node')), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'rpm:=1500.0']),
+        _start([str(resolve('fvs_node', 'fvs_node')), '--ros-args', '-r', f'__ns:={namespace}']),
+    ]
+    got: list[C.Spectrum] = []
+    try:
+        probe = Node('probe', namespace=namespace, context=context)
+        executor.add_node(probe)
+        probe.create_subscription(Float64MultiArray, C.FVS_SHAFT.name, lambda m: got.append(C.decode_spectrum(m)),
+                                  qos_profile(C.FVS_SHAFT.qos))
+        spin_until(executor, lambda: len(got) >= 3, timeout=60, what='3 spectra')
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        outs = [p.communicate(timeout=20)[0] for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    assert [p.returncode for p in procs] == [0, 0], outs
+    sp = got[-1]
+    i = list(sp.column('order')).index(1.0)
+    assert sp.column('Rb')[i] > 0 and sp.header.source_seq >= 0
+    assert sp.header.flags & C.Flags.SIMULATED
