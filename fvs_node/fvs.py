@@ -387,7 +387,7 @@ def _least_squares(z, order, theta0, dtheta, n):
     rhs = np.empty(2 * K + 1, dtype=complex)
     rhs[0] = z.sum()
     rhs[1:K + 1] = E0 @ z                                      # sum z e^{-j k i dtheta}
-    rhs[K + 1:] = np.conj(E0) @ z                              # sum z e^{+j k i dtheta}
+    rhs[K + 1:] = np.conj(E0 @ np.conj(z))                     # sum z e^{+j k i dtheta}, no K x n temporary
     c = Ginv @ rhs
     rot = np.exp(-1j * order * theta0)
     return c[1:K + 1] * rot, c[K + 1:] * np.conj(rot), c[0], ok
