@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 # (share/ament_index, lib/<pkg>/<exe>) is in .venv exactly as `ros2 run` expects it.
 install: $(STAMP)
 	$(BIN)/python -m pip install -q --no-deps --no-build-isolation --force-reinstall .
-	$(BIN)/python -m rub_sim_node.warmup
+	$(BIN)/python -m rotor_common.warmup
 
 test: install
 	$(BIN)/python -m pytest
@@ -32,6 +32,7 @@ bench: install
 	$(BIN)/python bench/bench_recorder.py
 	$(BIN)/python bench/bench_replay.py
 	$(BIN)/python bench/bench_sim.py
+	$(BIN)/python bench/bench_fvs.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

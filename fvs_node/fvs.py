@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from numba import njit
 
 from rotor_common.contract import SPECTRUM_FIELDS, OrderFlags
 
@@ -126,43 +127,71 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+@njit(cache=True)
+def _features_compiled(Zp, Zr, resolved, tol, none_tol, f_none, f_circle, f_line, f_unres):
+    K = Zp.shape[0]
+    Ra = np.empty(K)
+    Rb = np.empty(K)
+    alpha = np.empty(K)
+    phi = np.empty(K)
+    ratio = np.empty(K)
+    absr = np.empty(K)
+    flags = np.zeros(K, dtype=np.int64)
+    scale = 0.0
+    for i in range(K):
+        v = abs(Zp[i]) + abs(Zr[i])
+        if v > scale:
+            scale = v
+    pi = math.pi
+    for i in range(K):
+        ap = abs(Zp[i])
+        ar = abs(Zr[i])
+        Ra[i] = ap + ar
+        Rb[i] = ap - ar
+        gp = math.atan2(Zp[i].imag, Zp[i].real)
+        gr = math.atan2(Zr[i].imag, Zr[i].real)
+        al = (gp + gr) / 2
+        ph = (gp - gr) / 2
+        # fold alpha into [0, pi); (alpha, phi) -> (alpha + m pi, phi + m pi) is the same ellipse
+        m = math.floor(al / pi)
+        if abs(al - (m + 1) * pi) < 1e-12:
+            m += 1                                 # round-off just below a multiple of pi
+        al = abs(al - m * pi)
+        ph = ((ph - m * pi) + pi) % (2 * pi) - pi
+        if not resolved[i]:
+            flags[i] = f_unres
+            Ra[i] = Rb[i] = alpha[i] = phi[i] = ratio[i] = absr[i] = np.nan
+            continue
+        if Ra[i] == 0.0 or Ra[i] <= none_tol * scale:
+            flags[i] = f_none
+            alpha[i] = phi[i] = ratio[i] = absr[i] = np.nan
+            continue
+        ratio[i] = Rb[i] / Ra[i]
+        absr[i] = abs(ratio[i])
+        if absr[i] >= 1 - tol:
+            flags[i] = f_circle
+            alpha[i] = np.nan
+            rot = gp if ap >= ar else -gr          # the phase of the rotating vector (alpha + phi)
+            phi[i] = (rot + pi) % (2 * pi) - pi
+            continue
+        if absr[i] <= tol:
+            flags[i] = f_line
+        alpha[i] = al
+        phi[i] = ph
+    return Ra, Rb, alpha, phi, ratio, absr, flags
+
+
 def features(order: np.ndarray, Zp: np.ndarray, Zr: np.ndarray, resolved: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Ra, Rb, alpha, phi, ratios and flags from forward/reverse amplitudes (FVS.md formulas)."""
-    order = np.asarray(order, dtype=float)
-    ap, ar = np.abs(Zp), np.abs(Zr)
-    Ra = ap + ar
-    Rb = ap - ar
-    alpha = (np.angle(Zp) + np.angle(Zr)) / 2
-    phi = (np.angle(Zp) - np.angle(Zr)) / 2
-    # fold alpha into [0, pi); (alpha, phi) -> (alpha + m pi, phi + m pi) is the same ellipse
-    m = np.floor(alpha / np.pi)
-    m = np.where(np.abs(alpha - (m + 1) * np.pi) < 1e-12, m + 1, m)   # round-off just below a multiple of pi
-    alpha = np.abs(alpha - m * np.pi)
-    phi = _wrap(phi - m * np.pi)
-    flags = np.zeros(len(order), dtype=np.int64)
-    scale = np.nanmax(Ra) if np.any(np.isfinite(Ra)) else 0.0
-    with np.errstate(invalid='ignore', divide='ignore'):
-        ratio = Rb / Ra
-    abs_ratio = np.abs(ratio)
-    none = (Ra == 0) | (Ra <= NO_SIGNAL_TOL * scale)
-    circle = ~none & (abs_ratio >= 1 - DEGENERATE_TOL)
-    line = ~none & (abs_ratio <= DEGENERATE_TOL)
-    flags[none] |= OrderFlags.NO_SIGNAL
-    flags[circle] |= OrderFlags.CIRCLE
-    flags[line] |= OrderFlags.LINE
-    # circle: alpha undefined; phi is the phase of the rotating vector (alpha + phi)
-    rot = np.where(ap >= ar, np.angle(Zp), -np.angle(Zr))
-    phi = np.where(circle, _wrap(rot), phi)
-    alpha = np.where(circle | none, np.nan, alpha)
-    phi = np.where(none, np.nan, phi)
-    ratio = np.where(none, np.nan, ratio)
-    abs_ratio = np.where(none, np.nan, abs_ratio)
-    if resolved is not None:
-        bad = ~resolved
-        flags[bad] = OrderFlags.UNRESOLVED
-        for arr in (Ra, Rb, alpha, phi, ratio, abs_ratio):
-            arr[bad] = np.nan
-    return {'Ra': Ra, 'Rb': Rb, 'alpha': alpha, 'phi': phi, 'ratio': ratio, 'abs_ratio': abs_ratio, 'flags': flags}
+    Zp = np.ascontiguousarray(Zp, dtype=complex)
+    Zr = np.ascontiguousarray(Zr, dtype=complex)
+    res = np.ones(len(Zp), dtype=np.bool_) if resolved is None else np.ascontiguousarray(resolved, dtype=np.bool_)
+    Zp = np.where(res, Zp, 0)
+    Zr = np.where(res, Zr, 0)
+    Ra, Rb, alpha, phi, ratio, absr, flags = _features_compiled(
+        Zp, Zr, res, DEGENERATE_TOL, NO_SIGNAL_TOL, int(OrderFlags.NO_SIGNAL), int(OrderFlags.CIRCLE),
+        int(OrderFlags.LINE), int(OrderFlags.UNRESOLVED))
+    return {'Ra': Ra, 'Rb': Rb, 'alpha': alpha, 'phi': phi, 'ratio': ratio, 'abs_ratio': absr, 'flags': flags}
 
 
 def _phasors(order: np.ndarray, theta0: float, dtheta: float, n: int) -> np.ndarray:
@@ -303,7 +332,6 @@ def full_vector_spectrum(
     z = x + 1j * y
     dtheta = 2 * np.pi * f1 / fs
     revs = n * f1 / fs
-    theta = keyphasor_angle + dtheta * np.arange(n)
     q = _denominators(tuple(order.tolist()))
     resolved = revs >= q - 1e-9
     if method == 'ls':
@@ -376,13 +404,76 @@ def _ls_operator(orders: tuple[float, ...], dtheta: float, n: int) -> tuple[np.n
     return E0, Ginv, ok
 
 
+@njit(cache=True)
+def _ls_compiled(z, order, dtheta):
+    """Compiled least-squares fit with theta0 = 0 (one pass over the samples, any speed).
+
+    Returns (c, ok): c = [dc, c_k..., c_-k...] and whether the Gram matrix is well conditioned
+    (diagonally dominant, or condition number <= 1e10).  If not, the caller uses the general
+    path, which drops the orders the frame cannot separate.
+    """
+    n = z.shape[0]
+    K = order.shape[0]
+    F = 2 * K + 1
+    freqs = np.empty(F)
+    freqs[0] = 0.0
+    for k in range(K):
+        freqs[1 + k] = order[k]
+        freqs[1 + K + k] = -order[k]
+    rhs = np.zeros(F, dtype=np.complex128)
+    acc0 = 0j
+    for i in range(n):
+        acc0 += z[i]
+    rhs[0] = acc0
+    for k in range(K):
+        rot = np.exp(-1j * order[k] * dtheta)
+        ph = 1.0 + 0j
+        ap = 0j
+        ar = 0j
+        for i in range(n):
+            zi = z[i]
+            ap += zi * ph                      # sum z e^{-j k i dtheta}
+            ar += zi.conjugate() * ph          # conj of sum z e^{+j k i dtheta}
+            ph *= rot
+        rhs[1 + k] = ap
+        rhs[1 + K + k] = ar.conjugate()
+    G = np.empty((F, F), dtype=np.complex128)
+    for a in range(F):
+        for b in range(F):
+            m = freqs[b] - freqs[a]
+            x = m * dtheta
+            if abs(math.sin(x / 2)) < 1e-12:
+                G[a, b] = n
+            else:
+                G[a, b] = (1 - np.exp(1j * n * x)) / (1 - np.exp(1j * x))
+    ok = True
+    for a in range(F):
+        off = 0.0
+        for b in range(F):
+            if a != b:
+                off += abs(G[a, b])
+        if off >= 0.5 * n:
+            ok = False
+    if not ok:
+        # not diagonally dominant: check the condition number itself (G is Hermitian)
+        ev = np.linalg.eigvalsh(G)
+        if ev[0] <= 0 or ev[-1] / ev[0] > 1e10:
+            return rhs, False
+    return np.linalg.solve(G, rhs), True
+
+
 def _least_squares(z, order, theta0, dtheta, n):
     """Fit DC + e^{+-j k theta}: returns Zp, Zr (keyphasor-referenced), dc, and well-posed orders.
 
-    Fitted with theta0 = 0 (so the operator is cached per speed), then rotated:
-    Zp = c_k e^{-j k theta0}, Zr = c_-k e^{+j k theta0}.
+    Fitted with theta0 = 0, then rotated: Zp = c_k e^{-j k theta0}, Zr = c_-k e^{+j k theta0}.
+    The compiled path serves every well-conditioned frame at any speed; short frames (orders
+    closer than the frame can separate) take the general path, which drops the ill-posed orders.
     """
     K = len(order)
+    c, fast_ok = _ls_compiled(np.ascontiguousarray(z), np.ascontiguousarray(order), float(dtheta))
+    if fast_ok:
+        rot = np.exp(-1j * order * theta0)
+        return c[1:K + 1] * rot, c[K + 1:] * np.conj(rot), c[0], np.ones(K, dtype=bool)
     E0, Ginv, ok = _ls_operator(tuple(order.tolist()), float(dtheta), n)
     rhs = np.empty(2 * K + 1, dtype=complex)
     rhs[0] = z.sum()
