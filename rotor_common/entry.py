@@ -29,3 +29,10 @@ def rub_sim_node() -> int:
     from rub_sim_node.node import main
 
     return main()
+
+
+def sensor_bridge() -> int:
+    single_threaded_blas()
+    from sensor_bridge.node import main
+
+    return main()

@@ -1,1 +1,1 @@
-"""ROS 2 package `sensor_bridge` of rubmon (its ament index entry is installed; its node lands with its own issue)."""
+"""ROS 2 package `sensor_bridge`: real acquisition (files, UDP) into the contract topics (pure core: config, sources, bridge; node: node.py)."""

@@ -177,6 +177,8 @@ class _Plane:
     pairs: dict[str, _Pair]
     tach: str | None
     keyphasor: Keyphasor | None
+    speed: str | None = None
+    angle: str | None = None
     buf: dict[str, np.ndarray] = field(default_factory=dict)
     start: int | None = None
 
@@ -201,13 +203,18 @@ class Bridge:
             if p.bearing:
                 pairs['bearing'] = _Pair(p.bearing, probe_matrix(p.bearing_angles_deg, p.rotation))
             kp = Keyphasor(self.fs, sp.threshold_v, sp.edge, sp.pulses_per_rev, sp.lost_after_revs) if (p.tach and sp.source == 'tach') else None
-            self.planes.append(_Plane(p.name, pairs, p.tach, kp))
+            self.planes.append(_Plane(p.name, pairs, p.tach, kp, p.speed, p.angle))
         self.faults: dict[str, tuple[str, float]] = {}   # key -> (message, stream time)
         self.samples_in = 0
         self.gaps = 0
 
     def _speed_angle(self, plane: _Plane, first: int) -> tuple[float, float, int]:
         sp = self.config.speed
+        if plane.speed is not None:
+            w = plane.buf['speed'][:self.N]
+            ang = plane.buf['angle'][0] if plane.angle is not None else math.nan
+            ok = np.all(np.isfinite(w)) and np.all(w > 0)
+            return (float(np.mean(w)) if ok else math.nan), float(math.fmod(ang, 2 * math.pi)), 0
         if plane.keyphasor is not None:
             angle, speed, lost = plane.keyphasor.at(first, self.N)
             if lost:
@@ -253,6 +260,9 @@ class Bridge:
                 self._append(plane, f'{kind}_raw', np.column_stack([raw[pair.channels[0]], raw[pair.channels[1]]]))
             if plane.keyphasor is not None:
                 plane.keyphasor.feed(raw[plane.tach], block.sample_index)
+            for aux in (plane.speed, plane.angle):
+                if aux is not None:
+                    self._append(plane, 'speed' if aux == plane.speed else 'angle', si[aux])
             while len(next(iter(plane.buf.values()))) >= self.N:
                 out += self._emit(plane)
         return out

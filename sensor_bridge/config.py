@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import yaml
 
 G0 = 9.80665
-QUANTITIES = ('displacement', 'velocity', 'acceleration', 'tach')
+QUANTITIES = ('displacement', 'velocity', 'acceleration', 'tach', 'speed', 'angle')
 
 #: SI value of one input unit, and the quantity it measures.
 UNITS: Mapping[str, tuple[float, str]] = {
@@ -29,7 +29,7 @@ UNITS: Mapping[str, tuple[float, str]] = {
     'm/s^2': (1.0, 'acceleration'), 'm/s2': (1.0, 'acceleration'), 'g': (G0, 'acceleration'),
     'V': (1.0, 'tach'), 'v': (1.0, 'tach'),
 }
-SI_UNIT = {'displacement': 'm', 'velocity': 'm/s', 'acceleration': 'm/s^2', 'tach': 'V'}
+SI_UNIT = {'displacement': 'm', 'velocity': 'm/s', 'acceleration': 'm/s^2', 'tach': 'V', 'speed': 'rad/s', 'angle': 'rad'}
 
 
 class ConfigError(ValueError):
@@ -148,6 +148,8 @@ class PlaneConfig:
     shaft: tuple[str, str] | None = None
     bearing: tuple[str, str] | None = None
     tach: str | None = None
+    speed: str | None = None        # a channel with the speed in rad/s (the simulator's files)
+    angle: str | None = None        # a channel with the shaft angle in rad (keyphasor)
     probe_angles_deg: tuple[float, float] = (0.0, 90.0)
     bearing_angles_deg: tuple[float, float] = (0.0, 90.0)
     rotation: str = 'ccw'
@@ -176,13 +178,14 @@ class PlaneConfig:
         name = str(d.get('name', ''))
         if name and not re.fullmatch(r'[A-Za-z][A-Za-z0-9_]*', name):
             raise ConfigError(f'{where}: the name becomes a ROS namespace: letters, digits, _')
-        return cls(name, pair('shaft'), pair('bearing'), d.get('tach'), angles('probe_angles_deg'),
-                   angles('bearing_angles_deg'), rotation)
+        return cls(name, pair('shaft'), pair('bearing'), d.get('tach'), d.get('speed'), d.get('angle'),
+                   angles('probe_angles_deg'), angles('bearing_angles_deg'), rotation)
 
 
 @dataclass(frozen=True)
 class SpeedConfig:
-    """Where the speed and keyphasor come from: a once-per-rev ``tach`` channel, or ``fixed``."""
+    """Where the speed and keyphasor come from: a once-per-rev ``tach`` channel, a ``column`` with
+    the speed (and angle) as the simulator writes them, ``fixed``, or ``none``."""
 
     source: str = 'tach'
     rpm: float = 0.0
@@ -195,8 +198,8 @@ class SpeedConfig:
     def from_dict(cls, d: Mapping[str, Any] | None) -> SpeedConfig:
         d = dict(d or {})
         src = d.get('source', 'tach')
-        if src not in ('tach', 'fixed', 'none'):
-            raise ConfigError("speed.source must be 'tach', 'fixed' or 'none'")
+        if src not in ('tach', 'fixed', 'column', 'none'):
+            raise ConfigError("speed.source must be 'tach', 'fixed', 'column' or 'none'")
         if src == 'fixed' and not float(d.get('rpm', 0)) > 0:
             raise ConfigError('speed.rpm must be > 0 for a fixed speed')
         if d.get('edge', 'rising') not in ('rising', 'falling'):
@@ -236,7 +239,7 @@ class RigConfig:
             raise ConfigError('channels: names must be unique')
         planes = tuple(PlaneConfig.from_dict(p) for p in d.get('planes', [{}]))
         for p in planes:
-            for ref in [*(p.shaft or ()), *(p.bearing or ()), *([p.tach] if p.tach else [])]:
+            for ref in [*(p.shaft or ()), *(p.bearing or ()), *(r for r in (p.tach, p.speed, p.angle) if r)]:
                 if ref not in names:
                     raise ConfigError(f'plane {p.name!r}: unknown channel {ref!r}')
         if len({p.name for p in planes}) != len(planes):
@@ -264,15 +267,20 @@ class RigConfig:
     @classmethod
     def simulator_convention(cls, fs_hz: float | None = None, frame_size: int = 1024,
                              present: tuple[str, ...] = ('shaft_x', 'shaft_y', 'bearing_x', 'bearing_y')) -> RigConfig:
-        """The default mapping: columns ``shaft_x/y`` (m), ``bearing_x/y`` (m/s), SI units."""
+        """The default mapping: columns ``shaft_x/y`` (m), ``bearing_x/y`` (m/s), ``speed`` (rad/s),
+        ``angle`` (rad), SI units; a missing pair is allowed."""
         chans = []
+        kinds = {'shaft_x': 'displacement', 'shaft_y': 'displacement', 'bearing_x': 'velocity', 'bearing_y': 'velocity',
+                 'speed': 'speed', 'angle': 'angle'}
         for name in present:
-            chans.append(ChannelConfig(name, name, 'displacement' if name.startswith('shaft') else 'velocity'))
+            chans.append(ChannelConfig(name, name, kinds[name]))
         shaft = ('shaft_x', 'shaft_y') if {'shaft_x', 'shaft_y'} <= set(present) else None
         bearing = ('bearing_x', 'bearing_y') if {'bearing_x', 'bearing_y'} <= set(present) else None
         if shaft is None and bearing is None:
             raise ConfigError('no shaft_x/shaft_y or bearing_x/bearing_y pair found')
-        return cls(tuple(chans), (PlaneConfig('', shaft, bearing),), SpeedConfig('none'), fs_hz, frame_size)
+        plane = PlaneConfig('', shaft, bearing, None, 'speed' if 'speed' in present else None,
+                            'angle' if 'angle' in present else None)
+        return cls(tuple(chans), (plane,), SpeedConfig('column' if 'speed' in present else 'none'), fs_hz, frame_size)
 
     def to_rig_config(self, source: str) -> dict[str, Any]:
         """The ``rig/config`` document (contract keys) for this rig."""

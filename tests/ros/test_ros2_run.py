@@ -33,7 +33,7 @@ PREFIX = Path(sys.prefix)
 #: Every ROS package this distribution installs.
 PACKAGES = ('rotor_common', 'rub_sim_node', 'fvs_node', 'diagnosis_node', 'sensor_bridge')
 #: The real executables per package.  Each issue that delivers a node adds it here.
-EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}, 'fvs_node': {'fvs_node'}}
+EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}, 'fvs_node': {'fvs_node'}, 'sensor_bridge': {'sensor_bridge'}}
 
 
 def ament_env() -> dict[str, str]:
