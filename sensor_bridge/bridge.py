@@ -131,8 +131,13 @@ class Keyphasor:
             p0, p1 = after[0] - (p[1] - p[0]), after[0]
         angle = 2 * math.pi / self.ppr * (first - p0) / (p1 - p0)
         inside = [x for x in p if first - period <= x <= first + n + period]
-        if len(inside) >= 2:
-            speed = 2 * math.pi / self.ppr * self.fs * (len(inside) - 1) / (inside[-1] - inside[0])
+        if len(inside) >= 3:
+            # least-squares slope of pulse position vs pulse count: averages the half-sample
+            # quantization of each edge
+            slope = np.polyfit(np.arange(len(inside)), np.asarray(inside), 1)[0]
+            speed = 2 * math.pi / self.ppr * self.fs / slope
+        elif len(inside) == 2:
+            speed = 2 * math.pi / self.ppr * self.fs / (inside[1] - inside[0])
         else:
             speed = 2 * math.pi * self.fs / period
         return math.fmod(angle, 2 * math.pi), speed, False
