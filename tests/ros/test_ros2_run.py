@@ -243,3 +243,26 @@ def test_sim_to_fvs_across_processes(context, executor, namespace):
     i = list(sp.column('order')).index(1.0)
     assert sp.column('Rb')[i] > 0 and sp.header.source_seq >= 0
     assert sp.header.flags & C.Flags.SIMULATED
+
+
+def test_sensor_bridge_plays_a_file_across_processes(context, executor, namespace, tmp_path):
+    """`ros2 run sensor_bridge sensor_bridge --ros-args -p file:=run.npz` publishes the recording."""
+    from rotor_common.cli import main as rubmon
+
+    assert rubmon(['simulate', '--rpm', '1500', '--duration', '1', '--settle', '0.1', '--out', str(tmp_path / 'r.npz')]) == 0
+    proc = _start([str(resolve('sensor_bridge', 'sensor_bridge')), '--ros-args', '-r', f'__ns:={namespace}',
+                   '-p', f'file:={tmp_path / "r.npz"}', '-p', 'loop:=true'])
+    got: list[C.Frame] = []
+    try:
+        probe = Node('probe', namespace=namespace, context=context)
+        executor.add_node(probe)
+        probe.create_subscription(Float64MultiArray, C.SHAFT_DISPLACEMENT.name, lambda m: got.append(C.decode_frame(m)),
+                                  qos_profile(C.FRAME_QOS))
+        spin_until(executor, lambda: len(got) >= 3, timeout=60, what='3 frames')
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert got[1].header.sample_index - got[0].header.sample_index == 1024

@@ -157,10 +157,11 @@ def test_qos_choices_are_validated():
 
 
 def test_pure_core_does_not_import_rclpy():
-    """The contract, bag layer, synthetic signals, CLI parser and the simulator core work without rclpy."""
+    """The contract, bag layer, CLI, and the simulator, FVS and bridge cores work without rclpy."""
     code = (
         'import sys, rotor_common.contract, rotor_common.bag, rotor_common.synthetic, rotor_common.cli; '
         'import rub_sim_node.model, rub_sim_node.integrator, rub_sim_node.simulator, rub_sim_node.reference; '
+        'import fvs_node.fvs, sensor_bridge.config, sensor_bridge.sources, sensor_bridge.bridge, sensor_bridge.cli; '
         'rotor_common.cli.build_parser(); '
         'sys.exit(1 if "rclpy" in sys.modules else 0)'
     )
