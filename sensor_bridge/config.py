@@ -244,6 +244,13 @@ class RigConfig:
                     raise ConfigError(f'plane {p.name!r}: unknown channel {ref!r}')
         if len({p.name for p in planes}) != len(planes):
             raise ConfigError('planes: names must be unique')
+        by_name = {c.name: c for c in chans}
+        for p in planes:
+            for pair, allowed in (('shaft', ('displacement',)), ('bearing', ('velocity', 'acceleration'))):
+                for ref in getattr(p, pair) or ():
+                    if by_name[ref].quantity not in allowed:
+                        raise ConfigError(f'plane {p.name!r}: {pair} channel {ref!r} is {by_name[ref].quantity}; '
+                                          f'a {pair} pair takes {" or ".join(allowed)}')
         fs = d.get('fs_hz')
         if fs is not None and not float(fs) > 0:
             raise ConfigError('fs_hz must be > 0')

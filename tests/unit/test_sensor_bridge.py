@@ -314,3 +314,11 @@ def test_udp_binds_to_localhost_by_default():
         taken = s.getsockname()[1]
         with pytest.raises(SourceError, match='cannot bind'):
             UdpSource(['0'], FS, port=taken)
+
+
+def test_a_pair_takes_only_its_quantity():
+    """A velocity sensor mapped as a shaft probe is a configuration error naming the channel."""
+    with pytest.raises(ConfigError, match="shaft channel 'v'"):
+        RigConfig.from_dict({'channels': [{'name': 'v', 'column': 0, 'sensitivity': '50 mV/(mm/s)'},
+                                          {'name': 'w', 'column': 1, 'sensitivity': '50 mV/(mm/s)'}],
+                             'planes': [{'shaft': ['v', 'w']}]})
