@@ -116,7 +116,6 @@ def newmark_block(q, v, a, state, n, dt, omega, omega_dot, p, Ainv, H, S, Sinv, 
     gv = np.empty((4, 4))
     J = np.empty((4, 4))
     R = np.empty(4)
-    dz = np.empty(4)
     z = np.empty(4)
     zd = np.empty(4)
     zl = np.empty(4)

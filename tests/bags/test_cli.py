@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from rotor_common import contract as C
 from rotor_common.bag import BagWriter
 
 from .conftest import T0, write_sample_bag

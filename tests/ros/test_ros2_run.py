@@ -22,7 +22,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from rotor_common import contract as C
-from rotor_common.bag import bag_info, read_frames, reindex
+from rotor_common.bag import bag_info, read_frames
 from rotor_common.ros import qos_profile
 from rotor_common.synthetic import synthetic_frames
 
