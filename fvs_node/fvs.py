@@ -123,10 +123,6 @@ class FullVectorSpectrum:
         return np.column_stack([cols[f] for f in SPECTRUM_FIELDS])
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 @njit(cache=True)
 def _features_compiled(Zp, Zr, resolved, tol, none_tol, f_none, f_circle, f_line, f_unres):
     K = Zp.shape[0]

@@ -33,7 +33,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
 
 from rotor_common import contract as C
-from rotor_common.ros import declare, diag_level, qos_profile, run_node
+from rotor_common.ros import declare, declare_array, diag_level, qos_profile, run_node
 
 from .fvs import DEFAULT_ORDERS, METHODS, Averager, FvsError, SlowRoll, estimate_f1, full_vector_spectrum
 
@@ -89,7 +89,7 @@ class FvsNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('fvs_node', **kwargs)
-        orders = self.declare_parameter('orders', list(DEFAULT_ORDERS)).value
+        orders = declare_array(self, 'orders', None, 'Harmonic orders', default=list(DEFAULT_ORDERS))
         self.method = declare(self, 'method', 'ls', 'FVS estimator: ls (order-domain fit), revs (whole-revolution DFT), hann', choices=METHODS)
         self.frame_length = declare(self, 'frame_length', 0, 'Analysis frame length in samples (0: the incoming frames as they are)', low=0, high=1 << 22)
         self.overlap = declare(self, 'overlap', 0.0, 'Overlap of analysis frames (fraction)', low=0.0, high=0.95)
@@ -135,6 +135,8 @@ class FvsNode(Node):
             try:
                 if p.name == 'orders':
                     self.orders = self._validate_orders(p.value)
+                    for ch in self.channels.values():
+                        self._reset_buffer(ch)   # averages over the old orders cannot continue
                 elif p.name == 'method':
                     if p.value not in METHODS:
                         raise ValueError(f'method must be one of {METHODS}')
@@ -154,6 +156,8 @@ class FvsNode(Node):
                         ch.averager = Averager(int(k), mode)
                 elif p.name == 'slow_roll_file':
                     self.slow_roll = SlowRoll.load(p.value) if p.value else None
+                    for ch in self.channels.values():
+                        ch.averager.reset()
             except (ValueError, FvsError) as exc:
                 return SetParametersResult(successful=False, reason=f'{p.name}: {exc}')
         return SetParametersResult(successful=True)
@@ -191,6 +195,10 @@ class FvsNode(Node):
             self._reject(ch, f'bad frame: {exc}')
             return
         h = frame.header
+        lost = ch.tracker.update(h.seq)   # before any reject: a skipped frame did arrive
+        if lost:
+            self._warn(ch, f'sequence gap: {lost} frame(s) missing before seq {h.seq}')
+            ch.pending_flags |= C.Flags.GAP_BEFORE
         if frame.samples.shape[1] != 2:
             self._reject(ch, f'expected 2 channels (x, y), got {frame.samples.shape[1]}')
             return
@@ -201,10 +209,6 @@ class FvsNode(Node):
         if math.isfinite(h.speed) and h.speed <= 0:
             self._reject(ch, f'speed {h.speed} rad/s <= 0 in the frame header')
             return
-        lost = ch.tracker.update(h.seq)
-        if lost:
-            self._warn(ch, f'sequence gap: {lost} frame(s) missing before seq {h.seq}')
-            ch.pending_flags |= C.Flags.GAP_BEFORE
         if ch.fs and h.fs != ch.fs:
             self._warn(ch, f'sample rate changed from {ch.fs:g} to {h.fs:g} Hz')
             self._reset_buffer(ch)
@@ -261,7 +265,7 @@ class FvsNode(Node):
         return estimate_f1(samples[:, 0], samples[:, 1], fs), 'estimated', int(C.Flags.SPEED_ESTIMATED)
 
     def _analyse(self, ch: Channel, start: int, samples: np.ndarray, last: C.FrameHeader, t_in: float) -> None:
-        angle, speed, has_kp = ch.angle_at(start)
+        angle, _, has_kp = ch.angle_at(start)
         # mean header speed over the frames in the window
         speeds = [f.speed for f in ch.frames if math.isfinite(f.speed)]
         speed_hdr = float(np.mean(speeds)) if speeds else math.nan

@@ -542,7 +542,8 @@ def encode_rig_config(config: Mapping[str, Any]) -> str:
 
     Keys in use: ``source`` ('sim' or 'bridge'), ``clearance_m``, ``stator_centre_m`` [x, y],
     ``first_critical_speed_rad_s``, ``rotation`` ('ccw' = x->y), ``sensors`` (list of dicts
-    with name, quantity, unit, sensitivity, angle_rad), ``fs_hz``.
+    with name, quantity, unit, sensitivity_v_per_si (None when in physical units), angle_rad),
+    ``fs_hz``.
     """
     doc = dict(config)
     doc.setdefault('contract_version', CONTRACT_VERSION)

@@ -26,11 +26,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .bag import BagWriter
+from .bag import BagError, BagWriter
 from .bag.codec import TYPESTORE
 from .bag.metadata import qos_dict
 from .bag.writer import STORAGES
-from .ros import declare, run_node
+from .replayer_node import message_class
+from .ros import declare, declare_array, run_node
 
 DEFAULT_EXCLUDE = r'^/(rosout|parameter_events)$'
 #: Messages taken per callback beyond the one the executor delivered.
@@ -79,19 +80,13 @@ def adapted_qos(infos: Sequence[Any], depth: int) -> QoSProfile:
     )
 
 
-def _message_class(msgtype: str) -> Any:
-    pkg, kind, name = msgtype.split('/')
-    module = __import__(f'{pkg}.{kind}', fromlist=[name])
-    return getattr(module, name)
-
-
 class RecorderNode(Node):
     """Record topics to a rosbag2 bag until stopped; see the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
         output = declare(self, 'output', '', 'Bag directory to create (default: bags/rubmon-<time>); never overwritten', read_only=True)
-        self.topic_list = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY).value or []
+        self.topic_list = declare_array(self, 'topics', Parameter.Type.STRING_ARRAY, 'Record only these topics') or []
         self.topic_list = [t for t in self.topic_list if t]
         regex = declare(self, 'regex', '', 'Record only topics matching this regex (with `topics`: either)', read_only=True)
         exclude = declare(self, 'exclude', DEFAULT_EXCLUDE, 'Never record topics matching this regex', read_only=True)
@@ -147,8 +142,8 @@ class RecorderNode(Node):
                 self._warn_once(topic, f'{topic}: type {msgtype} is not in the Jazzy typestore; not recorded')
                 continue
             try:
-                cls = _message_class(msgtype)
-            except (ImportError, AttributeError, ValueError):
+                cls = message_class(msgtype)
+            except BagError:
                 self._warn_once(topic, f'{topic}: cannot import {msgtype}; not recorded')
                 continue
             type_hash = str(getattr(infos[0], 'topic_type_hash', '') or '') or None

@@ -27,7 +27,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .bag import BagError, bag_info, read_messages
 from .contract import spec_for
-from .ros import declare, qos_profile, run_node
+from .ros import declare, declare_array, qos_profile, run_node
 
 
 def message_class(msgtype: str) -> Any:
@@ -70,7 +70,7 @@ class ReplayerNode(Node):
         super().__init__('replayer', **kwargs)
         self.bag = declare(self, 'bag', '', 'Bag directory to replay (required)', read_only=True)
         self.rate = declare(self, 'rate', 1.0, 'Playback rate factor (2.0: twice as fast)', low=1e-3, high=1e4, read_only=True)
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY).value or []
+        topics = declare_array(self, 'topics', Parameter.Type.STRING_ARRAY, 'Replay only these topics') or []
         self.start_offset = declare(self, 'start_offset', 0.0, 'Start this many seconds into the bag', low=0.0, high=1e9, read_only=True)
         self.loop = declare(self, 'loop', False, 'Replay again from the start offset when done', read_only=True)
         self.afap = declare(self, 'afap', False, 'As fast as possible, lossless (KEEP_ALL, acked)', read_only=True)
@@ -152,6 +152,8 @@ class ReplayerNode(Node):
                 if not self.loop:
                     break
                 sent = {}
+            if self._stop.is_set():
+                return   # stopped by the user: no acknowledgement wait, the node is going down
             self.all_acked = all(
                 p.wait_for_all_acked(Duration(nanoseconds=int(self.wait_timeout * 1e9))) for p in self.publishers_by_topic.values()
             )
@@ -176,7 +178,7 @@ class ReplayerNode(Node):
         """Stop playback and wait for the playback thread."""
         self._stop.set()
         if self._thread.is_alive():
-            self._thread.join(timeout=5.0)
+            self._thread.join()   # it checks the stop flag between messages and skips the ack wait
 
 
 def main(args: Sequence[str] | None = None, overrides: Sequence[Parameter] = ()) -> int:

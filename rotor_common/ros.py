@@ -41,13 +41,6 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
     )
 
 
-#: DiagnosticStatus levels as rclpy wants them: ``bytes`` of length 1 (``b'\\x00'``, not ``b'0'``).
-DIAG_OK = b'\x00'
-DIAG_WARN = b'\x01'
-DIAG_ERROR = b'\x02'
-DIAG_STALE = b'\x03'
-
-
 def diag_level(level: int) -> bytes:
     """Return a DiagnosticStatus ``level`` (0 OK, 1 WARN, 2 ERROR, 3 STALE) as rclpy bytes."""
     if level not in (0, 1, 2, 3):
@@ -132,6 +125,18 @@ def run_node(
         for s, h in old.items():
             signal.signal(s, h)
     return code
+
+
+def declare_array(node: Node, name: str, kind: Any, description: str, default: Any = None) -> Any:
+    """Declare an array parameter (``kind`` a ``Parameter.Type``); a wrong type is a ValueError."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    try:
+        if default is None:
+            return node.declare_parameter(name, kind, ParameterDescriptor(description=description)).value
+        return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+    except Exception as exc:  # rclpy raises InvalidParameterTypeException & friends
+        raise ValueError(f'parameter {name!r}: {exc}') from None
 
 
 def declare(

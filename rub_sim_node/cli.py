@@ -118,6 +118,7 @@ def _rpm_range(text: str) -> np.ndarray:
 def cmd_sweep(a: argparse.Namespace, _ros: list[str]) -> int:
     from rotor_common.cli import CliError
 
+    from .model import FLAG_DIVERGED
     from .simulator import describe_flags, sweep
 
     out = Path(a.out)
@@ -139,7 +140,7 @@ def cmd_sweep(a: argparse.Namespace, _ros: list[str]) -> int:
         np.savez(out / name, params=np.array(params.to_json()), fs=np.array(a.fs), **data)
         index['runs'].append({'rpm': float(r), 'file': name, 'contact_fraction': float(res.contact_fraction[i]),
                               'numerical_flags': describe_flags(int(res.flags[i])) or 'none',
-                              'diverged': bool(res.flags[i] & 8)})
+                              'diverged': bool(res.flags[i] & FLAG_DIVERGED)})
     (out / 'index.json').write_text(json.dumps(index, indent=2) + '\n')
     onset = next((run['rpm'] for run in index['runs'] if run['contact_fraction'] > 0), None)
     print(f'{out}: {len(rpm)} speeds {rpm[0]:g}-{rpm[-1]:g} rpm, {a.keep:g} s each at {a.fs:g} Hz; '

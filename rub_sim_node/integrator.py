@@ -52,14 +52,14 @@ COL = {name: i for i, name in enumerate(RAW_COLUMNS)}
 
 
 def condensed_operators(params: RotorParams, dt: float) -> tuple[np.ndarray, ...]:
-    """``(Ainv, H, S, Sinv, M, C, K)`` for step ``dt``: A^-1, H = A^-1 G, S = T H, S^-1, M, C, K."""
+    """``(Ainv, H, S, M, C, K)`` for step ``dt``: A^-1, H = A^-1 G, S = T H, M, C, K."""
     M = mass_matrix(params)
     K, C = stiffness_damping(params)
     A = 4.0 / dt**2 * M + 2.0 / dt * C + K
     Ainv = np.linalg.inv(A)
     H = Ainv @ G_MAP
     S = T_MAP @ H
-    return Ainv, H, S, np.linalg.inv(S), M, C, K
+    return Ainv, H, S, M, C, K
 
 
 @njit(cache=True)
@@ -92,7 +92,7 @@ def _solve4(J, r, out):
 
 
 @njit(cache=True)
-def newmark_block(q, v, a, state, n, dt, omega, omega_dot, p, Ainv, H, S, Sinv, M, C, out, tol, maxit, Jinv, jstate):
+def newmark_block(q, v, a, state, n, dt, omega, omega_dot, p, Ainv, H, S, M, C, out, tol, maxit, Jinv, jstate):
     """Advance ``n`` steps of ``dt``; write one row of RAW_COLUMNS per step into ``out``.
 
     ``q, v, a`` (6) and ``state`` = [phi, t] are updated in place; ``Jinv`` (4x4) and
@@ -258,7 +258,7 @@ def newmark_block(q, v, a, state, n, dt, omega, omega_dot, p, Ainv, H, S, Sinv, 
 
 
 @njit(cache=True, parallel=True)
-def newmark_sweep(q0, v0, a0, omegas, n_settle, n_keep, dt, P, Ainv, H, S, Sinv, M, C, keep_cols, out, flags_out, tol, maxit):
+def newmark_sweep(q0, v0, a0, omegas, n_settle, n_keep, dt, P, Ainv, H, S, M, C, keep_cols, out, flags_out, tol, maxit):
     """Simulate one constant speed per row of ``q0`` in parallel (numba prange).
 
     Row ``i`` uses speed ``omegas[i]`` and parameter vector ``P[i]``; after ``n_settle`` steps it
@@ -275,11 +275,12 @@ def newmark_sweep(q0, v0, a0, omegas, n_settle, n_keep, dt, P, Ainv, H, S, Sinv,
         w = np.full(max(n_settle, n_keep) + 1, omegas[i])
         wd = np.zeros(max(n_settle, n_keep) + 1)
         scratch = np.empty((max(n_settle, n_keep), N_RAW))
-        f1, done1, _ = newmark_block(q, v, a, st, n_settle, dt, w, wd, P[i], Ainv, H, S, Sinv, M, C, scratch, tol, maxit, Jinv, js)
+        f1, _, _ = newmark_block(q, v, a, st, n_settle, dt, w, wd, P[i], Ainv, H, S, M, C, scratch, tol, maxit, Jinv, js)
         f2 = 0
-        if f1 & FLAG_DIVERGED == 0:
-            f2, done2, _ = newmark_block(q, v, a, st, n_keep, dt, w, wd, P[i], Ainv, H, S, Sinv, M, C, scratch, tol, maxit, Jinv, js)
-            for s in range(n_keep):
-                for c in range(keep_cols.shape[0]):
-                    out[i, s, c] = scratch[s, keep_cols[c]]
+        if f1 & FLAG_DIVERGED == 0:  # a diverged run keeps zeros in out and is flagged
+            f2, _, _ = newmark_block(q, v, a, st, n_keep, dt, w, wd, P[i], Ainv, H, S, M, C, scratch, tol, maxit, Jinv, js)
+            if f2 & FLAG_DIVERGED == 0:
+                for s in range(n_keep):
+                    for c in range(keep_cols.shape[0]):
+                        out[i, s, c] = scratch[s, keep_cols[c]]
         flags_out[i] = f1 | f2

@@ -161,16 +161,18 @@ class RotorParams:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> RotorParams:
         d = dict(d)
-        for k in ('linear_bearing_k', 'linear_bearing_c'):
-            if k in d:
-                d[k] = tuple(float(x) for x in d[k])
         unknown = set(d) - {f.name for f in fields(cls)}
         if unknown:
             raise ModelError(f'unknown parameter(s): {", ".join(sorted(unknown))}')
         try:
+            for k in ('linear_bearing_k', 'linear_bearing_c'):
+                if k in d:
+                    d[k] = tuple(float(x) for x in d[k])
             return cls(**d)
-        except TypeError as exc:
-            raise ModelError(str(exc)) from None
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, ModelError):
+                raise
+            raise ModelError(f'bad parameter value: {exc}') from None
 
     def save_yaml(self, path: str | Path) -> None:
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
@@ -472,8 +474,7 @@ def static_equilibrium(params: RotorParams, rpm: float) -> Equilibrium:
         raise ModelError(f'speed must be > 0 rpm for a static equilibrium, got {rpm}')
     load = (params.disk_mass + params.journal_mass) * params.gravity
     if params.bearing_model == 'linear':
-        kbx, kby = params.linear_bearing_k
-        xr, yr = 0.0, -load / kby
+        xr, yr = 0.0, -load / params.linear_bearing_k[1]
     else:
         # Nested 1-D roots: for an eccentricity e, the attitude where Fx = 0 (journal below
         # the centre, displaced in the rotation direction); then the e where Fy = load.
@@ -491,6 +492,8 @@ def static_equilibrium(params: RotorParams, rpm: float) -> Equilibrium:
                 raise ModelError(f'no oil-film equilibrium at {rpm} rpm: the film cannot carry the load')
             e = brentq(lift, 1e-6, e_max, xtol=1e-14)
             th = attitude(e)
+        except ModelError:
+            raise
         except ValueError as exc:
             raise ModelError(f'no oil-film equilibrium at {rpm} rpm ({exc})') from None
         sol = (e * math.cos(th), e * math.sin(th))

@@ -33,7 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from rotor_common import contract as C
 from rotor_common.ros import declare, diag_level, qos_profile, run_node
 
-from .model import BEARING_MODELS, RANGES, RUB_MODES, ModelError, RotorParams, SpeedProfile, first_critical_speed_rpm
+from .model import BEARING_MODELS, RANGES, RUB_MODES, ModelError, RotorParams, SpeedProfile, first_critical_speed_rpm, stator_centre
 from .simulator import Noise, SimulationDiverged, Simulator, describe_flags
 
 #: RotorParams fields that are not mirrored as scalar ROS parameters.
@@ -99,6 +99,8 @@ class RubSimNode(Node):
         self._wall0 = time.monotonic()
         self._paced = 0          # frames published since _wall0
         self._diag_sim_s = 0
+        self._sample_offset = 0  # stream continuity across restarts after an error
+        self._time_offset = 0.0
         self._sim_wall = 0.0
         self.done = False
         self.exit_code = 0
@@ -150,7 +152,9 @@ class RubSimNode(Node):
         model_names = {f.name for f in fields(RotorParams)}
         try:
             if model_names & set(update):
-                self._model_params(self.sim.params, update)
+                # the whole set must work, not only each value's range: e.g. a viscosity in range
+                # can leave the film unable to carry the rotor (no static equilibrium)
+                stator_centre(self._model_params(self.sim.params, update))
             if {'rpm', 'profile', 'speed_ramp_rpm_per_s'} & set(update):
                 self._profile_from_parameters(self.sim.time, None, update)
         except ModelError as exc:
@@ -165,7 +169,12 @@ class RubSimNode(Node):
         model_names = {f.name for f in fields(RotorParams)}
         if model_names & set(pending):
             params = self._model_params(self.sim.params)
-            self.sim.set_params(params)
+            try:
+                self.sim.set_params(params)
+            except ModelError as exc:   # validated on set; kept as a last line of defence
+                self.error = str(exc)
+                self.get_logger().error(f'{exc}; not publishing until a parameter changes')
+                return
             self.critical_rpm = self._critical(params)
             self.publish_config()
             self.get_logger().info(f'model parameters changed: {", ".join(sorted(model_names & set(pending)))}')
@@ -180,14 +189,21 @@ class RubSimNode(Node):
             self.duration = float(self.get_parameter('duration').value)
         if self.error is not None:
             self.get_logger().info('parameters changed after an error: restarting from static equilibrium')
-            self._restart()
+            try:
+                self._restart()
+            except ModelError as exc:
+                self.error = str(exc)
 
     def _restart(self) -> None:
+        # the stream continues: sample index and simulated time keep counting across the restart
+        self._sample_offset += self.sim.sample_index
+        self._time_offset += self.sim.time
         self.sim = Simulator(self.sim.params, self._profile_from_parameters(0.0, None), fs=self.fs,
                              oversample=self.sim.oversample, noise=self.sim.noise)
         self.error = None
         self._wall0 = time.monotonic()
         self._paced = 0
+        self._diag_sim_s = int(self._time_offset)
 
     # -- output
 
@@ -206,10 +222,10 @@ class RubSimNode(Node):
             'displacement_scale_m': 0.12e-3,
             'rotation': 'ccw (x to y)',
             'sensors': [
-                {'name': 'shaft_x', 'quantity': 'displacement', 'unit': 'm', 'sensitivity': 1.0, 'angle_rad': 0.0, 'location': 'disk'},
-                {'name': 'shaft_y', 'quantity': 'displacement', 'unit': 'm', 'sensitivity': 1.0, 'angle_rad': math.pi / 2, 'location': 'disk'},
-                {'name': 'bearing_x', 'quantity': 'velocity', 'unit': 'm/s', 'sensitivity': 1.0, 'angle_rad': 0.0, 'location': 'bearing housing'},
-                {'name': 'bearing_y', 'quantity': 'velocity', 'unit': 'm/s', 'sensitivity': 1.0, 'angle_rad': math.pi / 2, 'location': 'bearing housing'},
+                {'name': 'shaft_x', 'quantity': 'displacement', 'unit': 'm', 'sensitivity_v_per_si': None, 'angle_rad': 0.0, 'location': 'disk'},
+                {'name': 'shaft_y', 'quantity': 'displacement', 'unit': 'm', 'sensitivity_v_per_si': None, 'angle_rad': math.pi / 2, 'location': 'disk'},
+                {'name': 'bearing_x', 'quantity': 'velocity', 'unit': 'm/s', 'sensitivity_v_per_si': None, 'angle_rad': 0.0, 'location': 'bearing housing'},
+                {'name': 'bearing_y', 'quantity': 'velocity', 'unit': 'm/s', 'sensitivity_v_per_si': None, 'angle_rad': math.pi / 2, 'location': 'bearing housing'},
             ],
             'model': p.to_dict(),
         }
@@ -236,7 +252,7 @@ class RubSimNode(Node):
         if self.error is not None:
             return
         for _ in range(self._frames_due()):
-            if self.duration and self.sim.time >= self.duration:
+            if self.duration and self._time_offset + self.sim.time >= self.duration:
                 self.done = True
                 self._timer.cancel()  # an afap timer (period 0) would otherwise keep the executor busy
                 return
@@ -261,7 +277,7 @@ class RubSimNode(Node):
         flags = C.Flags.SIMULATED
         omega = block['omega']
         header = C.FrameHeader(
-            seq=self.seq, sample_index=block.sample_index, fs=self.fs, speed=float(np.mean(omega)),
+            seq=self.seq, sample_index=self._sample_offset + block.sample_index, fs=self.fs, speed=float(np.mean(omega)),
             keyphasor_angle=float(math.fmod(block['angle'][0], 2 * math.pi)), flags=flags,
         )
         self.pub_shaft.publish(C.encode_frame(header, block.pair('shaft')))
@@ -275,15 +291,16 @@ class RubSimNode(Node):
             self.pub_extra[C.SIM_CONTACT_FORCE.name].publish(C.encode_frame(header, cf))
         self.seq += 1
         self._paced += 1
-        if self.pacing == 'afap' and int(self.sim.time) > self._diag_sim_s:
-            self._diag_sim_s = int(self.sim.time)  # afap: also once per simulated second
+        t_sim = self._time_offset + self.sim.time
+        if self.pacing == 'afap' and int(t_sim) > self._diag_sim_s:
+            self._diag_sim_s = int(t_sim)  # afap: also once per simulated second
             self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name='rub_sim_node: simulation', hardware_id='rub_sim')
         b = self.last_block
         values = {
-            'sim_time_s': f'{self.sim.time:.6f}',
+            'sim_time_s': f'{self._time_offset + self.sim.time:.6f}',
             'frames_published': str(self.seq),
             'rpm': f'{float(self.sim.profile.omega(np.array([self.sim.time]))[0]) * 60 / (2 * math.pi):.3f}',
             'clearance_m': f'{self.sim.params.clearance_m:.6g}',

@@ -30,7 +30,6 @@ from .model import (
     ModelError,
     RotorParams,
     SpeedProfile,
-    mass_matrix,
     nonlinear_forces,
     pack,
     static_equilibrium,
@@ -206,14 +205,14 @@ class Simulator:
         self.params = params
         self.stator = stator_centre(params)
         self.p = pack(params, self.stator)
-        self.Ainv, self.H, self.S, self.Sinv, self.M, self.C, _ = condensed_operators(params, self.dt)
+        self.Ainv, self.H, self.S, self.M, self.C, _ = condensed_operators(params, self.dt)
         self._jinv = np.zeros((4, 4))
         self._jstate = np.zeros(2)   # cached Newton Jacobian invalid after a parameter change
         if initial:
             rpm0 = float(self.profile.omega(np.array([0.0]))[0] * 60 / (2 * math.pi))
             self.q = static_equilibrium(params, rpm0).q.copy()
             self.v = np.zeros(6)
-            self.a = self._acceleration(self.q, self.v, 0.0, 0.0, rpm0 * 2 * math.pi / 60)
+            self.a = self._acceleration(self.q, self.v, rpm0 * 2 * math.pi / 60)
             self.state = np.array([0.0, 0.0])  # phi, t
             row = np.zeros(N_RAW)
             row[:6] = self.q
@@ -226,9 +225,10 @@ class Simulator:
         """Replace the speed profile (times are simulation times)."""
         self.profile = profile
 
-    def _acceleration(self, q: np.ndarray, v: np.ndarray, t: float, phi: float, w: float) -> np.ndarray:
-        K, C = stiffness_damping(self.params)
-        M = mass_matrix(self.params)
+    def _acceleration(self, q: np.ndarray, v: np.ndarray, w: float) -> np.ndarray:
+        """Accelerations at rest on the unbalance ramp (t = 0: no unbalance force yet)."""
+        K, _ = stiffness_damping(self.params)
+        M, C = self.M, self.C
         z = np.array([q[0], q[1], q[2] - q[4], q[3] - q[5]])
         zd = np.array([v[0], v[1], v[2] - v[4], v[3] - v[5]])
         g = np.zeros(4)
@@ -259,7 +259,7 @@ class Simulator:
         out = np.empty((n, N_RAW))
         flags, done, iters = newmark_block(
             self.q, self.v, self.a, self.state, n, self.dt, w, wd, self.p,
-            self.Ainv, self.H, self.S, self.Sinv, self.M, self.C, out, self.tol, self.maxit, self._jinv, self._jstate,
+            self.Ainv, self.H, self.S, self.M, self.C, out, self.tol, self.maxit, self._jinv, self._jstate,
         )
         self._n_int += done
         if flags & FLAG_DIVERGED:
@@ -389,7 +389,7 @@ def sweep(
     if len(plist) != len(rpm):
         raise ModelError('sweep: one parameter set per speed, or one for all')
     dt = 1.0 / (fs * oversample)
-    Ainv, H, S, Sinv, M, C, _ = condensed_operators(plist[0], dt)
+    Ainv, H, S, M, C, _ = condensed_operators(plist[0], dt)
     q0 = np.array([static_equilibrium(p_, r).q for p_, r in zip(plist, rpm)])
     P = np.array([pack(p_, stator_centre(p_)) for p_ in plist])
     v0 = np.zeros_like(q0)
@@ -408,7 +408,7 @@ def sweep(
     out = np.zeros((len(rpm), n_keep, len(keep_cols)))
     flags = np.zeros(len(rpm), dtype=np.int64)
     omegas = rpm * 2 * math.pi / 60
-    newmark_sweep(q0, v0, a0, omegas, n_settle, n_keep, dt, P, Ainv, H, S, Sinv, M, C, keep_cols, out, flags, tol, maxit)
+    newmark_sweep(q0, v0, a0, omegas, n_settle, n_keep, dt, P, Ainv, H, S, M, C, keep_cols, out, flags, tol, maxit)
     filt = np.stack([_decimate(out[i, :, :-1], taps, oversample, n_out) for i in range(len(rpm))])
     signals = {name: filt[:, :, j] for j, name in enumerate(SWEEP_COLUMNS)}
     signals['contact'] = out[:, delay + oversample * np.arange(n_out), -1] > 0.5

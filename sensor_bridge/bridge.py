@@ -209,7 +209,8 @@ class Bridge:
                 pairs['bearing'] = _Pair(p.bearing, probe_matrix(p.bearing_angles_deg, p.rotation))
             kp = Keyphasor(self.fs, sp.threshold_v, sp.edge, sp.pulses_per_rev, sp.lost_after_revs) if (p.tach and sp.source == 'tach') else None
             self.planes.append(_Plane(p.name, pairs, p.tach, kp, p.speed, p.angle))
-        self.faults: dict[str, tuple[str, float]] = {}   # key -> (message, stream time)
+        self.faults: dict[str, tuple[str, float]] = {}   # key -> (message, stream time of its frame)
+        self.last_time = 0.0                             # stream time of the latest frame
         self.samples_in = 0
         self.gaps = 0
 
@@ -305,6 +306,7 @@ class Bridge:
             header = FrameHeader(seq=pair.seq, sample_index=first, fs=self.fs, speed=speed, keyphasor_angle=angle,
                                  flags=Flags(flags))
             pair.seq += 1
+            self.last_time = max(self.last_time, first / self.fs)
             for f in faults:
                 self.faults[f'{plane.name}/{kind}: {f.split(":")[0]}'] = (f, first / self.fs)
             frames.append(FrameOut(plane.name, kind, header, xy.copy(), tuple(faults)))

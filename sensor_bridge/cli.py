@@ -157,6 +157,23 @@ def cmd_udp_send(a: argparse.Namespace, _ros: list[str]) -> int:
     return 0
 
 
+def _bounded_int(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f'must be in {lo}..{hi}, got {v}')
+        return v
+
+    return parse
+
+
+_port = _bounded_int(1, 65535)
+_packet_samples = _bounded_int(1, 4096)
+
+
 def add_commands(sub: Any) -> None:
     """Register ``ingest`` and ``udp-send`` on the ``rubmon`` subparsers."""
     i = sub.add_parser('ingest', help='convert a recorded file (csv, tsv, npz, tdms) into a contract bag')
@@ -168,12 +185,12 @@ def add_commands(sub: Any) -> None:
     u = sub.add_parser('udp-send', help='stream a recorded file as DAQ UDP packets (reference sender)')
     u.add_argument('file')
     u.add_argument('--host', default='127.0.0.1')
-    u.add_argument('--port', type=int, default=5600)
+    u.add_argument('--port', type=_port, default=5600)
     u.add_argument('--columns', help='comma list of columns to send, in channel order (default: all but t)')
     u.add_argument('--fs', type=float)
     u.add_argument('--delimiter')
     u.add_argument('--no-header', action='store_true')
-    u.add_argument('--samples-per-packet', type=int, default=64)
+    u.add_argument('--samples-per-packet', type=_packet_samples, default=64, help='1..4096')
     u.add_argument('--format', choices=('int16', 'int32', 'float32', 'float64'), default='float32')
     u.add_argument('--scale', type=float, default=1.0, help='volts per LSB for integer formats')
     u.add_argument('--realtime', action='store_true', help='pace at the file sample rate')

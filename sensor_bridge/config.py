@@ -246,6 +246,8 @@ class RigConfig:
             raise ConfigError('planes: names must be unique')
         by_name = {c.name: c for c in chans}
         for p in planes:
+            if not p.shaft and not p.bearing:
+                raise ConfigError(f'plane {p.name!r}: map at least one X/Y pair (shaft or bearing)')
             for pair, allowed in (('shaft', ('displacement',)), ('bearing', ('velocity', 'acceleration'))):
                 for ref in getattr(p, pair) or ():
                     if by_name[ref].quantity not in allowed:

@@ -23,7 +23,7 @@ from rotor_common.ros import declare, diag_level, qos_profile, run_node
 
 from .bridge import Bridge
 from .config import ConfigError, RigConfig
-from .sources import SourceError, UdpSource
+from .sources import RawBlock, SourceError, UdpSource
 
 
 class SensorBridgeNode(Node):
@@ -35,13 +35,13 @@ class SensorBridgeNode(Node):
         self.source_kind = declare(self, 'source', 'file', 'Input: a recorded file or a UDP stream', choices=('file', 'udp'), read_only=True)
         path = declare(self, 'file', '', 'Recorded file for source:=file (csv, tsv, npz, tdms)', read_only=True)
         self.pacing = declare(self, 'pacing', 'realtime', 'File playback pacing', choices=('realtime', 'afap'), read_only=True)
-        self.loop = declare(self, 'loop', False, 'Replay the file again at its end (sample index keeps counting)')
+        self.loop = declare(self, 'loop', False, 'Replay the file again at its end (sample index keeps counting)', read_only=True)
         fs = declare(self, 'fs', 0.0, 'Sample rate, Hz, when the source has none (UDP, CSV without t); 0: from the source', low=0.0, high=1e7, read_only=True)
         host = declare(self, 'udp_host', '127.0.0.1', 'UDP address to bind (127.0.0.1: this machine only)', read_only=True)
         port = declare(self, 'udp_port', 5600, 'UDP port', low=1, high=65535, read_only=True)
         max_packet = declare(self, 'udp_max_packet', 9000, 'Largest accepted UDP packet, bytes', low=64, high=65507, read_only=True)
         udp_channels = declare(self, 'udp_channels', 0, 'Channels per UDP packet (0: the highest mapped column + 1)', low=0, high=1024, read_only=True)
-        self.stale_timeout = declare(self, 'stale_timeout', 2.0, 'Seconds without data before the source goes STALE', low=0.1, high=3600.0)
+        self.stale_timeout = declare(self, 'stale_timeout', 2.0, 'Seconds without data before the source goes STALE', low=0.1, high=3600.0, read_only=True)
         try:
             rig = RigConfig.load(config) if config else None
             if self.source_kind == 'file':
@@ -123,8 +123,6 @@ class SensorBridgeNode(Node):
             blocks = self.source.poll()
         for b in blocks:
             if self._offset:
-                from .sources import RawBlock
-
                 b = RawBlock(b.sample_index + self._offset, b.data, b.gap_before)
             self._sent_samples += len(b.data)
             self.last_data = time.monotonic()
@@ -158,7 +156,7 @@ class SensorBridgeNode(Node):
             st.level, st.message = diag_level(0), 'streaming'
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         statuses = [st]
-        stream_t = self.bridge.samples_in / self.source.fs
+        stream_t = self.bridge.last_time
         for plane in self.rig.planes:
             for pair in ('shaft', 'bearing'):
                 if not getattr(plane, pair):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import math
+import zipfile
 import socket
 import struct
 import time
@@ -96,20 +97,21 @@ def read_csv(path: str | Path, *, delimiter: str | None = None, header: bool | N
     except (OSError, UnicodeDecodeError) as exc:
         raise SourceError(f'{path}: cannot read ({type(exc).__name__})') from None
     meta = {}
-    lines = []
-    for line in text.splitlines():
+    rows_text: list[str] = []
+    line_no: list[int] = []        # the file line of each row, for error messages
+    for number, line in enumerate(text.splitlines(), start=1):
         if line.startswith('#'):
             body = line.lstrip('#').strip()
             if ':' in body:
                 k, v = body.split(':', 1)
                 meta[k.strip()] = v.strip()
-            lines.append(None)   # keep a placeholder so that a commented header can be found
-            if body and ',' in body and ':' not in body:
-                lines[-1] = body
+            elif body and ',' in body:
+                rows_text.append(body)   # a commented header row (numpy.savetxt writes one)
+                line_no.append(number)
             continue
         if line.strip():
-            lines.append(line)
-    rows_text = [l for l in lines if l is not None]
+            rows_text.append(line)
+            line_no.append(number)
     if not rows_text:
         raise SourceError(f'{path}: empty file')
     if delimiter is None:
@@ -129,16 +131,17 @@ def read_csv(path: str | Path, *, delimiter: str | None = None, header: bool | N
         header = not numeric(first)
     names = first if header else [str(i) for i in range(len(first))]
     body = rows_text[1:] if header else rows_text
+    numbers = line_no[1:] if header else line_no
     data = np.empty((len(body), len(names)))
     for i, row in enumerate(body):
         cells = [c.strip() for c in split(row)]
         if len(cells) != len(names):
-            raise SourceError(f'{path}: line {i + 1 + int(header)}: {len(cells)} cells, expected {len(names)} (truncated or ragged file?)')
+            raise SourceError(f'{path}: line {numbers[i]}: {len(cells)} cells, expected {len(names)} (truncated or ragged file?)')
         try:
             data[i] = [float(c) for c in cells]
         except ValueError:
             bad = next(c for c in cells if not numeric([c]))
-            raise SourceError(f'{path}: line {i + 1 + int(header)}: non-numeric cell {bad!r}') from None
+            raise SourceError(f'{path}: line {numbers[i]}: non-numeric cell {bad!r}') from None
     if len(data) == 0:
         raise SourceError(f'{path}: no data rows')
     return names, data, meta
@@ -167,8 +170,8 @@ def load_recording(path: str | Path, *, fs: float | None = None, delimiter: str 
                 cols = {k: np.asarray(z[k], dtype=float) for k in z.files if z[k].ndim == 1 and z[k].dtype.kind in 'fiub'}
                 if 'fs' in z.files and z['fs'].ndim == 0:
                     file_fs = float(z['fs'])
-        except (OSError, ValueError) as exc:
-            raise SourceError(f'{path}: not a readable .npz ({exc})') from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise SourceError(f'{path}: not a readable .npz ({type(exc).__name__}: {exc})') from None
     elif suffix in ('.csv', '.tsv', '.txt'):
         names, data, meta = read_csv(path, delimiter='\t' if suffix == '.tsv' and delimiter is None else delimiter, header=header)
         cols = {n: data[:, i] for i, n in enumerate(names)}

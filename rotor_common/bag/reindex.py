@@ -199,7 +199,11 @@ def reindex(bag_dir: str | Path) -> ReindexReport:
         raise BagError(f'{path}: no .mcap or .db3 storage files to reindex')
     topics = _Topics()
     report = ReindexReport('mcap' if mcaps else 'sqlite3', [], [], [], 0)
-    for f in mcaps:
+    for k, f in enumerate(mcaps):
+        if k == len(mcaps) - 1 and k > 0 and f.stat().st_size < len(MCAP_MAGIC):
+            # killed right after a split: the new file never got its first bytes to disk
+            f.unlink()
+            continue
         report.files.append(_reindex_mcap(f, topics, report))
     for f in dbs:
         report.files.append(_reindex_sqlite3(f, topics))

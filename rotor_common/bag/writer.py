@@ -236,6 +236,7 @@ class BagWriter:
         self.files.append(FileRecord(name))
         for tid, topic in enumerate(self.topics, start=1):
             self._storage.add_topic(tid, topic.record, topic.definition)
+        self._storage.flush()   # the file's header reaches the disk now, not at the first flush
 
     def _metadata(self) -> dict[str, Any]:
         return build_metadata(

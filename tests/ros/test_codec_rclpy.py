@@ -48,9 +48,9 @@ def test_diagnostic_level_is_bytes_and_reads_back_as_int_from_a_bag():
     """rclpy wants DiagnosticStatus.level as bytes (b'\\x02', not b'2'); rosbags reads it as int 2."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-    from rotor_common.ros import DIAG_ERROR, diag_level
+    from rotor_common.ros import diag_level
 
-    assert diag_level(2) == DIAG_ERROR == DiagnosticStatus.ERROR
+    assert diag_level(2) == b'\x02' == DiagnosticStatus.ERROR
     arr = DiagnosticArray(status=[DiagnosticStatus(level=diag_level(2), name='x: y', message='m')])
     back = deserialize(serialize_message(arr), C.DIAGNOSTIC_ARRAY)
     assert back.status[0].level == 2

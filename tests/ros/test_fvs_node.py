@@ -157,7 +157,7 @@ def test_channel_goes_stale_when_inputs_stop(context, executor, namespace):
 
 def test_reframing_with_overlap_and_revolutions(context, executor, namespace):
     """frame_length 2048 with 50 % overlap gives a spectrum every 1024 samples; revolutions 6 adapts
-    the length to 6 revolutions (1024 samples at 1800 rpm)."""
+    the length to 6 revolutions (1229 samples at 1500 rpm, not the incoming 1024)."""
     from fvs_node.fvs import full_vector_spectrum
 
     rig, fvs = _setup(context, executor, namespace, frame_length=2048, overlap=0.5)
@@ -171,13 +171,12 @@ def test_reframing_with_overlap_and_revolutions(context, executor, namespace):
     ref = full_vector_spectrum(both[:, 0], both[:, 1], 5120.0, RPM / 60, keyphasor_angle=frames[1][0].keyphasor_angle)
     np.testing.assert_allclose(rig.spectra['shaft'][1].column('Ra'), ref.Ra, rtol=1e-9)
     np.testing.assert_allclose(rig.spectra['shaft'][1].column('phi'), ref.phi, atol=1e-9)
-    for n in (fvs, ):
-        n.set_parameters([Parameter('frame_length', value=0), Parameter('overlap', value=0.0), Parameter('revolutions', value=6.0)])
+    fvs.set_parameters([Parameter('frame_length', value=0), Parameter('overlap', value=0.0), Parameter('revolutions', value=6.0)])
     rig.spectra['shaft'].clear()
-    for header, samples in _frames(2):
+    for header, samples in synthetic_frames(3, rpm=1500.0):
         rig.shaft.publish(C.encode_frame(header.with_(seq=header.seq + 10, sample_index=header.sample_index + 10 * 1024), samples))
     spin_until(executor, lambda: len(rig.spectra['shaft']) == 2)
-    assert np.diff([sp.header.sample_index for sp in rig.spectra['shaft']]).tolist() == [1024]
+    assert np.diff([sp.header.sample_index for sp in rig.spectra['shaft']]).tolist() == [1229]
 
 
 def test_unresolved_orders_are_flagged(context, executor, namespace):
@@ -197,3 +196,23 @@ def test_bad_parameters(context, namespace):
         FvsNode(context=context, namespace=namespace, parameter_overrides=[Parameter('orders', value=[1.0, -2.0])])
     with pytest.raises(ValueError, match='method'):
         FvsNode(context=context, namespace=namespace, parameter_overrides=[Parameter('method', value='wavelet')])
+
+
+def test_changing_orders_while_averaging_does_not_break(context, executor, namespace):
+    """With averaging 2, switching the orders mid-stream restarts the average instead of failing."""
+    rig, fvs = _setup(context, executor, namespace, averaging=2)
+    frames = _frames(6)
+    for k in range(3):
+        rig.shaft.publish(C.encode_frame(*frames[k]))
+    spin_until(executor, lambda: fvs.channels['shaft'].frames_in == 3)
+    assert fvs.set_parameters([Parameter('orders', value=[1.0, 2.0])])[0].successful
+    for k in range(3, 6):
+        rig.shaft.publish(C.encode_frame(*frames[k]))
+    spin_until(executor, lambda: len(rig.spectra['shaft']) == 2)
+    assert len(rig.spectra['shaft'][-1].column('order')) == 2
+
+
+def test_wrong_parameter_type_is_a_value_error(context, namespace):
+    """`-p orders:=abc` (a string where a list is expected) is a clean ValueError naming it."""
+    with pytest.raises(ValueError, match="'orders'"):
+        FvsNode(context=context, namespace=namespace, parameter_overrides=[Parameter('orders', value='abc')])

@@ -110,6 +110,9 @@ def test_divergence_gives_error_diagnostic_and_stops_publishing(context, executo
     assert sim.set_parameters([Parameter('eccentricity_m', value=0.19e-3)])[0].successful
     spin_until(executor, lambda: len(probe.shaft) >= n + 3, timeout=60, what='frames after the fix')
     assert all(np.all(np.isfinite(f.samples)) for f in probe.shaft)
+    # the stream continues: sample indices keep increasing by N across the restart
+    idx = [f.header.sample_index for f in probe.shaft]
+    assert all(b - a == 1024 for a, b in zip(idx, idx[1:])), idx
 
 
 def test_realtime_pacing_publishes_fs_over_n_per_second(context, executor, namespace):
@@ -124,3 +127,16 @@ def test_realtime_pacing_publishes_fs_over_n_per_second(context, executor, names
     t0, n0 = time.monotonic(), len(probe.shaft)
     spin_until(executor, lambda: time.monotonic() - t0 > 2.0)
     assert 9 <= len(probe.shaft) - n0 <= 11
+
+
+def test_a_change_that_leaves_no_equilibrium_is_rejected(context, executor, namespace):
+    """A viscosity inside its range but too low to carry the rotor is refused on set, by name, and
+    the node keeps publishing with the old value."""
+    probe = Probe(context, namespace)
+    executor.add_node(probe)
+    sim = _sim(context, namespace)
+    executor.add_node(sim)
+    res = sim.set_parameters([Parameter('viscosity_pa_s', value=1e-5)])[0]
+    assert not res.successful and 'equilibrium' in res.reason
+    spin_until(executor, lambda: len(probe.shaft) >= 2, timeout=60)
+    assert sim.error is None

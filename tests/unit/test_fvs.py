@@ -165,13 +165,15 @@ def test_slow_roll_file_roundtrip(tmp_path):
     sr = SlowRoll(np.array([1.0, 2.0]), np.array([1 + 2j, 3j]), np.array([0.5 + 0j, -1j]))
     sr.save(tmp_path / 'sr.json')
     back = SlowRoll.load(tmp_path / 'sr.json')
-    assert_allclose(back.X, sr.X) and assert_allclose(back.Y, sr.Y)
+    assert_allclose(back.X, sr.X)
+    assert_allclose(back.Y, sr.Y)
+    assert_allclose(back.order, sr.order)
     (tmp_path / 'bad.json').write_text('{')
     with pytest.raises(FvsError):
         SlowRoll.load(tmp_path / 'bad.json')
 
 
-def test_vector_averaging_shrinks_noise_and_rms_does_not_cancel():
+def test_vector_averaging_shrinks_noise_and_rms_keeps_energy():
     """Synchronous (vector) averaging of 16 noisy frames cuts the 1X noise error ~4x versus one frame."""
     rng = np.random.default_rng(3)
     x0, y0 = ellipses(1024, 1800, COMPS[1:2])
@@ -183,8 +185,16 @@ def test_vector_averaging_shrinks_noise_and_rms_does_not_cancel():
         out = avg.add(s) or out
     assert out is not None
     assert abs(out.Ra[0] - 40e-6) < np.median(singles) / 2
-    rms = Averager(2, 'rms')
-    assert rms.add(s) is None and rms.add(s).Ra[0] == pytest.approx(s.Ra[0])
+    # two frames of opposite phase: the vector average cancels, the RMS average keeps the amplitude
+    xa, ya = ellipses(1024, 1800, [(1.0, 10e-6, 4e-6, 0.0, 0.0)])
+    xb, yb = ellipses(1024, 1800, [(1.0, 10e-6, 4e-6, 0.0, np.pi)])
+    a = full_vector_spectrum(xa, ya, FS, 30.0, [1.0])
+    b = full_vector_spectrum(xb, yb, FS, 30.0, [1.0])
+    vec, rms = Averager(2, 'vector'), Averager(2, 'rms')
+    assert vec.add(a) is None and rms.add(a) is None
+    assert vec.add(b).Ra[0] < 1e-15
+    out = rms.add(b)
+    assert out.Ra[0] == pytest.approx(10e-6, rel=1e-9) and out.Rb[0] == pytest.approx(4e-6, rel=1e-9)
 
 
 @pytest.mark.parametrize('rpm', [600, 1500, 2345, 3000])

@@ -152,10 +152,11 @@ def test_accelerometer_integration_matches_the_analytic_sine():
 
 @pytest.mark.parametrize('angles', [(45.0, 135.0), (-30.0, 60.0), (10.0, 120.0)])
 def test_probe_rotation_restores_x_y(angles):
-    """Probes mounted at (a, b): the bridge's rotation gives back x/y, and the FVS of the result has
-    the true Ra, Rb and alpha; the raw probe signals have the same Ra, Rb but alpha shifted."""
+    """Probes mounted at (a, b): the bridge's rotation gives back x/y, so the FVS of the result has
+    the true Ra, Rb and alpha; for orthogonal probes the raw probe signals already have the same
+    Ra and Rb, with alpha shifted by the mounting angle."""
     n = 2048
-    x, y, th = shaft_motion(n)
+    x, y, _ = shaft_motion(n)
     a, b = (math.radians(v) for v in angles)
     pa = x * math.cos(a) + y * math.sin(a)
     pb = x * math.cos(b) + y * math.sin(b)
@@ -171,6 +172,10 @@ def test_probe_rotation_restores_x_y(angles):
     assert_allclose(got[:, 0], x, atol=1e-15)
     assert_allclose(got[:, 1], y, atol=1e-15)
     truth = full_vector_spectrum(x, y, FS, RPM / 60, [1.0, 2.0])
+    fixed = full_vector_spectrum(got[:, 0], got[:, 1], FS, RPM / 60, [1.0, 2.0])
+    assert_allclose(fixed.Ra, truth.Ra, rtol=1e-9)
+    assert_allclose(fixed.Rb, truth.Rb, rtol=1e-9)
+    assert_allclose(fixed.alpha, truth.alpha, atol=1e-9)
     if abs((b - a) - math.pi / 2) < 1e-12:   # orthogonal probes: a rotation of the frame
         raw = full_vector_spectrum(pa, pb, FS, RPM / 60, [1.0, 2.0])
         assert_allclose(raw.Ra, truth.Ra, rtol=1e-9)
@@ -322,3 +327,21 @@ def test_a_pair_takes_only_its_quantity():
         RigConfig.from_dict({'channels': [{'name': 'v', 'column': 0, 'sensitivity': '50 mV/(mm/s)'},
                                           {'name': 'w', 'column': 1, 'sensitivity': '50 mV/(mm/s)'}],
                              'planes': [{'shaft': ['v', 'w']}]})
+
+
+def test_plane_without_pairs_and_truncated_npz_are_clear_errors(tmp_path):
+    """A plane that maps no X/Y pair is a ConfigError; a truncated .npz is a SourceError."""
+    with pytest.raises(ConfigError, match='at least one X/Y pair'):
+        RigConfig.from_dict({'channels': [{'name': 't', 'column': 0, 'quantity': 'tach'}]})
+    np.savez(tmp_path / 'r.npz', shaft_x=np.zeros(1000), shaft_y=np.zeros(1000))
+    data = (tmp_path / 'r.npz').read_bytes()
+    (tmp_path / 'cut.npz').write_bytes(data[: len(data) // 2])
+    with pytest.raises(SourceError, match='not a readable .npz'):
+        load_recording(tmp_path / 'cut.npz', fs=100.0)
+
+
+def test_csv_errors_name_the_file_line(tmp_path):
+    """With comment lines before the data, the error names the line of the file, not of the table."""
+    (tmp_path / 'c.csv').write_text('# exported by DAQ\n# fs: 100\na,b\n1,2\n3,4\nbad,5\n')
+    with pytest.raises(SourceError, match='line 6:'):
+        load_recording(tmp_path / 'c.csv')
