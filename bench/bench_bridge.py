@@ -30,7 +30,7 @@ from sensor_bridge.sources import UdpSource, decode_packet, encode_packet  # noq
 
 RIG = RigConfig.from_dict({
     'fs_hz': 5120.0, 'frame_size': 1024,
-    'channels': [{'name': f'c{i}', 'column': i, 'sensitivity': '200 mV/mm'} for i in range(4)],
+    'channels': [{'name': f'c{i}', 'column': i, 'sensitivity': '200 mV/mm' if i < 2 else '50 mV/(mm/s)'} for i in range(4)],
     'planes': [{'shaft': ['c0', 'c1'], 'bearing': ['c2', 'c3']}], 'speed': {'source': 'fixed', 'rpm': 1800},
 })
 SENDER = textwrap.dedent("""

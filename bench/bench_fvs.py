@@ -159,6 +159,30 @@ def node_bench(rate: float, seconds: float) -> dict:
             'first_frames_latency_ms': warm.tolist()}
 
 
+def cadence_control(period: float = 0.1, count: int = 200) -> dict:
+    """The machine, not fvs_node: a fixed ~0.1 ms numpy workload, run every ``period`` s (as at the
+    rig rate) and back to back.  The difference is what waking from idle costs on this host."""
+    a = np.random.default_rng(0).normal(size=(9, 1024)) + 0j
+    z = np.random.default_rng(1).normal(size=1024) + 0j
+
+    def work() -> None:
+        for _ in range(20):
+            a @ z
+            np.exp(z[:256])
+
+    out = {}
+    for name, pause in (('every_100ms', period), ('back_to_back', 0.0)):
+        lat = []
+        for _ in range(count):
+            if pause:
+                time.sleep(pause)
+            t0 = time.perf_counter()
+            work()
+            lat.append((time.perf_counter() - t0) * 1e3)
+        out[name] = {'median_ms': float(np.median(lat)), 'p99_ms': float(np.percentile(lat, 99))}
+    return out
+
+
 def main() -> None:
     core = core_throughput()
     print(f"core, 2x1024 frame, 9 orders: {core['steady_speed_frames_per_s']:.0f} frames/s at a steady speed, "
@@ -181,7 +205,12 @@ def main() -> None:
               f"achieved {r['achieved_frames_per_s']:.0f}/s; latency median {r['latency_ms_median']:.2f} ms, "
               f"p99 {r['latency_ms_p99']:.2f} ms, max {r['latency_ms_max']:.2f} ms "
               f"(first frame per channel, filling caches: {', '.join(f'{v:.1f}' for v in r['first_frames_latency_ms'])} ms)")
-    write_result('fvs', {'core': core, 'leakage_table': table, 'node_rig_rate': rig, 'node_500': fast})
+    control = cadence_control()
+    print(f"control (machine only): a fixed numpy workload every 100 ms: median {control['every_100ms']['median_ms']:.2f} ms, "
+          f"p99 {control['every_100ms']['p99_ms']:.2f} ms; back to back: median {control['back_to_back']['median_ms']:.2f} ms, "
+          f"p99 {control['back_to_back']['p99_ms']:.2f} ms")
+    write_result('fvs', {'core': core, 'leakage_table': table, 'node_rig_rate': rig, 'node_500': fast,
+                         'cadence_control': control})
 
 
 if __name__ == '__main__':
