@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import math
 import zipfile
+from abc import ABC, abstractmethod
 import socket
 import struct
 import time
@@ -222,14 +223,15 @@ def _load_tdms(path: Path, group: str | None) -> tuple[dict[str, np.ndarray], fl
     return cols, fs
 
 
-class Source:
+class Source(ABC):
     """Base class: ``channels`` (input column per channel), ``fs`` (Hz) and ``blocks()``."""
 
     channels: list[str]
     fs: float
 
-    def blocks(self) -> Iterator[RawBlock]:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def blocks(self) -> Iterator[RawBlock]:
+        """Yield consecutive :class:`RawBlock` objects until the source ends."""
 
     def close(self) -> None:
         pass
