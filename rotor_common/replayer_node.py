@@ -178,7 +178,9 @@ class ReplayerNode(Node):
         """Stop playback and wait for the playback thread."""
         self._stop.set()
         if self._thread.is_alive():
-            self._thread.join()   # it checks the stop flag between messages and skips the ack wait
+            # it checks the stop flag between messages and skips the ack wait; the bound only
+            # guards against a publish blocked by flow control
+            self._thread.join(timeout=self.wait_timeout + 5.0)
 
 
 def main(args: Sequence[str] | None = None, overrides: Sequence[Parameter] = ()) -> int:
