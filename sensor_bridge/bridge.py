@@ -161,6 +161,7 @@ class FrameOut:
     header: FrameHeader
     samples: np.ndarray          # (N, 2) SI units
     faults: tuple[str, ...] = ()
+    carries_speed: bool = False  # the plane's first pair: publish its header speed once per frame
 
     @property
     def topic(self) -> str:
@@ -282,7 +283,7 @@ class Bridge:
         first = plane.start
         speed, angle, sflags = self._speed_angle(plane, first)
         frames = []
-        for kind, pair in plane.pairs.items():
+        for k, (kind, pair) in enumerate(plane.pairs.items()):
             xy = plane.buf[kind][:N]
             rv = plane.buf[f'{kind}_raw'][:N]
             flags = sflags | pair.pending_flags
@@ -309,7 +310,7 @@ class Bridge:
             self.last_time = max(self.last_time, first / self.fs)
             for f in faults:
                 self.faults[f'{plane.name}/{kind}: {f.split(":")[0]}'] = (f, first / self.fs)
-            frames.append(FrameOut(plane.name, kind, header, xy.copy(), tuple(faults)))
+            frames.append(FrameOut(plane.name, kind, header, xy.copy(), tuple(faults), carries_speed=k == 0))
         for key in plane.buf:
             plane.buf[key] = plane.buf[key][N:]
         plane.start = first + N

@@ -111,7 +111,6 @@ def cmd_ingest(a: argparse.Namespace, _ros: list[str]) -> int:
     frames = 0
     faults: dict[str, int] = {}
     qos_frames = [qos_dict(history=1, depth=C.FRAME_QOS.depth, reliability=1, durability=2)]
-    first_pair = {p.name: next(iter(p.pairs)) for p in bridge.planes if p.pairs}
     with BagWriter(a.out) as w:
         cfg = w.add_topic('/rig/config', C.STRING, qos=[qos_dict(history=1, depth=1, reliability=1, durability=1)])
         doc = rig.to_rig_config(f'file:{a.file}')
@@ -129,7 +128,7 @@ def cmd_ingest(a: argparse.Namespace, _ros: list[str]) -> int:
                 frames += 1
                 for f in fr.faults:
                     faults[f] = faults.get(f, 0) + 1
-                if fr.pair == first_pair[fr.plane] and np.isfinite(fr.header.speed):
+                if fr.carries_speed and np.isfinite(fr.header.speed):
                     sname = f'/{fr.plane}/speed' if fr.plane else '/speed'
                     if sname not in topics:
                         topics[sname] = w.add_topic(sname, C.FLOAT64, qos=qos_frames)

@@ -9,6 +9,7 @@ latched ``rig/config`` and ``/diagnostics``.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any, Sequence
@@ -129,9 +130,7 @@ class SensorBridgeNode(Node):
             for fr in self.bridge.process(b):
                 self.pubs[fr.topic].publish(C.encode_frame(fr.header, fr.samples))
                 self.frames += 1
-                plane = next(p for p in self.rig.planes if p.name == fr.plane)
-                first_pair = 'shaft' if plane.shaft else 'bearing'
-                if fr.pair == first_pair and fr.header.speed == fr.header.speed:   # not NaN
+                if fr.carries_speed and math.isfinite(fr.header.speed):
                     self.speed_pubs[fr.plane].publish(Float64(data=fr.header.speed))
 
     # -- diagnostics

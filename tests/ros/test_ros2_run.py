@@ -15,6 +15,7 @@ import sys
 import time
 import uuid
 import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -90,6 +91,33 @@ def _node_up(executor, probe: Node, name: str, timeout: float = 20.0) -> None:
 
 def _start(cmd: list[str]) -> subprocess.Popen:
     return subprocess.Popen(cmd, env=ament_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@contextmanager
+def _processes(*cmds: list[str]):
+    """Start executables; on leaving, SIGINT them and collect ``(returncodes, outputs)`` into the
+    yielded dict (killed if they do not stop)."""
+    procs = [_start(c) for c in cmds]
+    result: dict = {}
+    try:
+        yield result
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        result['outputs'] = [p.communicate(timeout=20)[0] for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+        result['codes'] = [p.poll() for p in procs]
+
+
+def _collect(context, executor, namespace, spec, decode) -> tuple[Node, list]:
+    """A probe node in ``namespace`` that appends decoded messages of ``spec``: (node, list)."""
+    got: list = []
+    probe = Node('probe', namespace=namespace, context=context)
+    executor.add_node(probe)
+    probe.create_subscription(Float64MultiArray, spec.name, lambda m: got.append(decode(m)), qos_profile(spec.qos))
+    return probe, got
 
 
 def _publish_frames(executor, pub, count: int, period: float = 0.0) -> int:
@@ -198,47 +226,23 @@ def test_rub_sim_node_comes_up_and_publishes(context, executor, namespace, how):
     up in a namespace, publishes contract frames, and exits 0 on SIGINT."""
     exe = str(resolve('rub_sim_node', 'rub_sim_node')) if how == 'ros2 run' else str(PREFIX / 'bin' / 'rub_sim_node')
     name = f'sim_{uuid.uuid4().hex[:8]}'
-    proc = _start([exe, '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}', '-p', 'rpm:=1800.0',
-                   '-p', 'pacing:=afap'])
-    got: list[C.Frame] = []
-    try:
-        probe = Node('probe', namespace=namespace, context=context)
-        executor.add_node(probe)
-        probe.create_subscription(Float64MultiArray, C.SHAFT_DISPLACEMENT.name, lambda m: got.append(C.decode_frame(m)),
-                                  qos_profile(C.FRAME_QOS))
+    with _processes([exe, '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}', '-p', 'rpm:=1800.0',
+                     '-p', 'pacing:=afap']) as run:
+        probe, got = _collect(context, executor, namespace, C.SHAFT_DISPLACEMENT, C.decode_frame)
         _node_up(executor, probe, name, timeout=60)
         spin_until(executor, lambda: len(got) >= 5, timeout=60, what='5 frames')
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, out
+    assert run['codes'] == [0], run.get('outputs')
     assert got[0].header.speed == pytest.approx(1800 * 2 * 3.141592653589793 / 60)
 
 
 def test_sim_to_fvs_across_processes(context, executor, namespace):
     """`ros2 run rub_sim_node rub_sim_node` and `ros2 run fvs_node fvs_node` as two processes in one
     namespace: fvs/shaft spectra arrive, referenced to the simulator's frames, 1X forward at 1500 rpm."""
-    procs = [
-        _start([str(resolve('rub_sim_node', 'rub_sim_node')), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'rpm:=1500.0']),
-        _start([str(resolve('fvs_node', 'fvs_node')), '--ros-args', '-r', f'__ns:={namespace}']),
-    ]
-    got: list[C.Spectrum] = []
-    try:
-        probe = Node('probe', namespace=namespace, context=context)
-        executor.add_node(probe)
-        probe.create_subscription(Float64MultiArray, C.FVS_SHAFT.name, lambda m: got.append(C.decode_spectrum(m)),
-                                  qos_profile(C.FVS_SHAFT.qos))
+    with _processes([str(resolve('rub_sim_node', 'rub_sim_node')), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'rpm:=1500.0'],
+                    [str(resolve('fvs_node', 'fvs_node')), '--ros-args', '-r', f'__ns:={namespace}']) as run:
+        _, got = _collect(context, executor, namespace, C.FVS_SHAFT, C.decode_spectrum)
         spin_until(executor, lambda: len(got) >= 3, timeout=60, what='3 spectra')
-        for p in procs:
-            p.send_signal(signal.SIGINT)
-        outs = [p.communicate(timeout=20)[0] for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    assert [p.returncode for p in procs] == [0, 0], outs
+    assert run['codes'] == [0, 0], run.get('outputs')
     sp = got[-1]
     i = list(sp.column('order')).index(1.0)
     assert sp.column('Rb')[i] > 0 and sp.header.source_seq >= 0
@@ -250,19 +254,9 @@ def test_sensor_bridge_plays_a_file_across_processes(context, executor, namespac
     from rotor_common.cli import main as rubmon
 
     assert rubmon(['simulate', '--rpm', '1500', '--duration', '1', '--settle', '0.1', '--out', str(tmp_path / 'r.npz')]) == 0
-    proc = _start([str(resolve('sensor_bridge', 'sensor_bridge')), '--ros-args', '-r', f'__ns:={namespace}',
-                   '-p', f'file:={tmp_path / "r.npz"}', '-p', 'loop:=true'])
-    got: list[C.Frame] = []
-    try:
-        probe = Node('probe', namespace=namespace, context=context)
-        executor.add_node(probe)
-        probe.create_subscription(Float64MultiArray, C.SHAFT_DISPLACEMENT.name, lambda m: got.append(C.decode_frame(m)),
-                                  qos_profile(C.FRAME_QOS))
+    with _processes([str(resolve('sensor_bridge', 'sensor_bridge')), '--ros-args', '-r', f'__ns:={namespace}',
+                     '-p', f'file:={tmp_path / "r.npz"}', '-p', 'loop:=true']) as run:
+        _, got = _collect(context, executor, namespace, C.SHAFT_DISPLACEMENT, C.decode_frame)
         spin_until(executor, lambda: len(got) >= 3, timeout=60, what='3 frames')
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, out
+    assert run['codes'] == [0], run.get('outputs')
     assert got[1].header.sample_index - got[0].header.sample_index == 1024
