@@ -1,0 +1,276 @@
+"""``rubmon analyze INPUT``: the diagnosis of a bag or a recorded file, offline (no rclpy).
+
+A bag is read with rosbags (``shaft/displacement``, ``bearing/velocity`` frames and
+``rig/config``; a bag with only ``fvs/*`` spectra is judged from those, without the waveform
+indicators).  A recorded file goes through the bridge's reader and :class:`~sensor_bridge.bridge.Bridge`
+(:func:`sensor_bridge.cli.open_file_source`), so there is one parser for files.  Either pair
+may be missing; the summary says which inputs were used.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from rotor_common import contract as C
+
+from .baseline import Baseline, load_config
+from .engine import LABELS, Diagnoser, Verdict, zones
+from .indicators import Geometry
+from .pipeline import FramePipeline, average_spectrum
+
+BAG_SUFFIXES = ('.mcap', '.db3')
+FILE_SUFFIXES = ('.npz', '.csv', '.tsv', '.txt', '.tdms')
+
+
+class AnalyzeError(ValueError):
+    """An input that cannot be analysed (one line, exit code 2)."""
+
+
+@dataclass
+class Stream:
+    """Frames of one plane from an input: ``items`` yields (pair, header, samples or None, table or None)."""
+
+    kind: str
+    rig: dict[str, Any]
+    items: Iterator[tuple[str, C.FrameHeader, np.ndarray | None, np.ndarray | None]]
+    pairs: tuple[str, ...]
+
+
+def is_input(path: str | Path) -> bool:
+    """Whether ``path`` looks like a bag directory or a recorded file."""
+    p = Path(path)
+    if p.is_dir():
+        return (p / 'metadata.yaml').is_file() or any(q.suffix in BAG_SUFFIXES for q in p.iterdir())
+    return p.suffix.lower() in FILE_SUFFIXES + BAG_SUFFIXES
+
+
+def _pair_of(topic: str) -> tuple[str, str] | None:
+    """(plane, pair) of a sample topic, e.g. '/de/shaft/displacement' -> ('de', 'shaft')."""
+    spec = C.spec_for(topic)
+    if spec is None or spec not in C.SAMPLE_TOPICS + (C.FVS_SHAFT, C.FVS_BEARING):
+        return None
+    plane = topic.strip('/')[: -len(spec.name)].strip('/')
+    pair = 'shaft' if spec in (C.SHAFT_DISPLACEMENT, C.FVS_SHAFT) else 'bearing'
+    return plane, pair
+
+
+def open_bag_stream(path: Path, plane: str | None = None) -> Stream:
+    """Frames (or, failing those, spectra) of one plane of a bag."""
+    from rotor_common.bag import bag_info
+    from rotor_common.bag.reader import read_frames, read_messages
+
+    info = bag_info(path)
+    topics = [t.name for t in info.topics]
+    sample_topics = {t: pp for t in topics if (pp := _pair_of(t)) is not None}
+    planes = sorted({pl for pl, _ in sample_topics.values()})
+    if not planes:
+        raise AnalyzeError(f'{path}: no shaft/displacement, bearing/velocity or fvs/* topic in the bag')
+    if plane is None:
+        plane = planes[0]
+    elif plane not in planes:
+        raise AnalyzeError(f'{path}: no plane {plane!r} (planes: {planes})')
+    mine = {t: pp[1] for t, pp in sample_topics.items() if pp[0] == plane}
+    frame_topics = {t: p for t, p in mine.items() if C.spec_for(t).kind == 'samples'}
+    use = frame_topics or mine
+    rig: dict[str, Any] = {}
+    cfg_topics = [t for t in topics if C.spec_for(t) is C.RIG_CONFIG]
+    if cfg_topics:
+        for m in read_messages(path, cfg_topics[:1]):
+            try:
+                rig = C.decode_rig_config(m.deserialize().data)
+            except C.ContractError:
+                rig = {}
+            break
+
+    def items():
+        for topic, _t, value in read_frames(path, list(use)):
+            pair = use[topic]
+            if isinstance(value, C.Frame):
+                yield pair, value.header, value.samples, None
+            else:
+                yield pair, value.header, None, value.table
+
+    return Stream('bag' if frame_topics else 'bag (spectra only)', rig, items(), tuple(sorted(set(use.values()))))
+
+
+def open_file_stream(path: Path, options: Any = None) -> Stream:
+    """Frames of a recorded file through the bridge (simulator convention by default)."""
+    from sensor_bridge.bridge import Bridge
+    from sensor_bridge.cli import open_file_source
+    from sensor_bridge.config import RigConfig
+
+    rig_cfg = RigConfig.load(options.config) if options is not None and getattr(options, 'config', None) else None
+    rig_cfg, source = open_file_source(path, rig_cfg, fs=getattr(options, 'fs', None),
+                                       delimiter=getattr(options, 'delimiter', None),
+                                       header=False if getattr(options, 'no_header', False) else None, options=options)
+    bridge = Bridge(rig_cfg, source.fs)
+    doc = rig_cfg.to_rig_config(f'file:{path}')
+    pairs = tuple(sorted({k for p in rig_cfg.planes for k, v in (('shaft', p.shaft), ('bearing', p.bearing)) if v}))
+    first = rig_cfg.planes[0].name
+
+    def items():
+        for block in source.blocks():
+            for fr in bridge.process(block):
+                if fr.plane == first:
+                    yield fr.pair, fr.header, fr.samples, None
+
+    return Stream('file', doc, items(), pairs)
+
+
+def open_stream(path: str | Path, options: Any = None, plane: str | None = None) -> Stream:
+    """A bag or a recorded file (see the module docstring).
+
+    Raises
+    ------
+    AnalyzeError, BagError, ValueError
+        Unreadable input, with a one-line message.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise AnalyzeError(f'{p}: no such file or directory')
+    if p.is_dir() or p.suffix.lower() in BAG_SUFFIXES:
+        return open_bag_stream(p.parent if p.is_file() else p, plane)
+    return open_file_stream(p, options)
+
+
+def _timeline(verdicts: list[Verdict]) -> list[dict[str, Any]]:
+    """Severity over time, one entry per change (and the last)."""
+    out: list[dict[str, Any]] = []
+    for v in verdicts:
+        e = {'t_s': round(v.t_s, 4), 'level': v.level, 'label': v.label, 'class': v.cls,
+             'speed_rpm': round(v.speed_rad_s * 60 / (2 * math.pi), 1) if math.isfinite(v.speed_rad_s) else None}
+        if not out or (out[-1]['level'], out[-1]['class']) != (e['level'], e['class']):
+            out.append(e)
+    if verdicts and out[-1]['t_s'] != round(verdicts[-1].t_s, 4):
+        v = verdicts[-1]
+        out.append({'t_s': round(v.t_s, 4), 'level': v.level, 'label': v.label, 'class': v.cls,
+                    'speed_rpm': round(v.speed_rad_s * 60 / (2 * math.pi), 1) if math.isfinite(v.speed_rad_s) else None})
+    return out
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        return _clean(v.item())
+    return v
+
+
+def analyze(path: str | Path, *, baseline: Baseline | None = None, config: dict[str, Any] | None = None,
+            options: Any = None, plane: str | None = None, learn: bool = False) -> tuple[dict[str, Any], Diagnoser]:
+    """Run the diagnosis over one input; returns (summary dict, diagnoser).
+
+    With ``learn`` every frame is also learned into a new healthy baseline (``diagnoser.learning``).
+    """
+    t0 = time.perf_counter()
+    cfg = config or load_config()
+    stream = open_stream(path, options, plane)
+    geom = Geometry.from_rig_config(stream.rig)
+    d = Diagnoser(cfg, geom, baseline)
+    if learn:
+        d.start_learning()
+    pipe = FramePipeline(d, stream.pairs)
+    frames = 0
+    for pair, header, samples, table in stream.items:
+        frames += 1
+        if samples is not None:
+            pipe.feed(pair, header, samples)
+        else:
+            pipe.feed_table(pair, header, table)
+    if frames == 0:
+        raise AnalyzeError(f'{path}: no frames in the input')
+    summary = summarize(path, stream, pipe, d, baseline)
+    summary['analysis_s'] = round(time.perf_counter() - t0, 3)
+    return _clean(summary), d
+
+
+def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnoser, baseline: Baseline | None) -> dict[str, Any]:
+    """The summary document (see the README for its fields)."""
+    verdicts = pipe.verdicts
+    speeds = np.array([v.speed_rad_s for v in verdicts if math.isfinite(v.speed_rad_s)])
+    used = [c for c in ('shaft', 'bearing') if pipe.trace.get(c) is not None and pipe.trace[c].frames - pipe.trace[c].skipped > 0]
+    med = float(np.median(speeds)) if len(speeds) else math.nan
+    fvs = {}
+    for ch, tr in pipe.trace.items():
+        if not tr.spectra:
+            continue
+        sp = np.array(tr.speeds)
+        steady = [s for s, w in zip(tr.spectra, sp) if abs(w - np.median(sp)) <= 0.01 * np.median(sp)] or tr.spectra
+        fvs[ch] = average_spectrum(steady)
+        fvs[ch]['unit'] = 'm' if ch == 'shaft' else 'm/s'
+    peak = max(verdicts, key=lambda v: (v.level, v.cls == 'other'), default=None)
+    if peak is None:
+        severity = {'level': 0, 'label': 'none', 'class': 'normal', 'reasons': ['no frame could be judged']}
+    else:
+        any_rub = any(v.cls == 'rub' for v in verdicts)
+        any_other = any(v.cls == 'other' for v in verdicts)
+        severity = {'level': peak.level, 'label': LABELS[peak.level],
+                    'class': 'rub' if any_rub else 'other' if any_other else 'normal', 'reasons': list(peak.reasons)}
+    modes: dict[str, dict[str, int]] = {}
+    for ch, st in d.channels.items():
+        modes[ch] = {}
+    for v in verdicts:
+        for ch, m in v.modes.items():
+            modes.setdefault(ch, {})[m] = modes.setdefault(ch, {}).get(m, 0) + 1
+    if baseline is None:
+        severity['reasons'].append('no baseline: absolute rules only')
+    zone = {}
+    for ch in used:
+        st = d.channels.get(ch)
+        if st is None or not st.history:
+            continue
+        from .indicators import smooth
+        z = zones(ch, smooth(list(st.history)), d.cfg, d.geometry)
+        zone[ch] = {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits)}
+    wn = d.geometry.first_critical_speed_rad_s
+    return {
+        'format': 'rubmon-summary', 'version': 1, 'input': str(path), 'input_kind': stream.kind,
+        'inputs_used': used, 'inputs_missing': [c for c in ('shaft', 'bearing') if c not in used],
+        'frames': {ch: tr.frames for ch, tr in pipe.trace.items()},
+        'skipped': {ch: tr.problems for ch, tr in pipe.trace.items() if tr.problems},
+        'speed': {'median_rpm': med * 60 / (2 * math.pi), 'min_rpm': float(speeds.min()) * 60 / (2 * math.pi) if len(speeds) else None,
+                  'max_rpm': float(speeds.max()) * 60 / (2 * math.pi) if len(speeds) else None,
+                  'first_critical_speed_rad_s': wn, 'omega_ratio_median': med / wn if wn else None},
+        'geometry': {'clearance_m': d.geometry.clearance_m, 'stator_centre_m': d.geometry.stator_centre_m,
+                     'orbit_rules': d.geometry.orbit_ready and 'shaft' in used},
+        'baseline': {'used': baseline is not None, 'source': baseline.source if baseline else None,
+                     'coverage_rpm': {ch: baseline.coverage_rpm(ch) for ch in used} if baseline else None},
+        'rule_modes': modes,
+        'fvs': fvs,
+        'severity_timeline': _timeline(verdicts),
+        'events': [e.to_dict() for e in d.episodes],
+        'zones': zone,
+        'severity': severity,
+    }
+
+
+def human(summary: dict[str, Any]) -> str:
+    """A short human summary."""
+    s = summary['severity']
+    sp = summary['speed']
+    lines = [f"{summary['input']}: {s['label'].upper()} (level {s['level']}, class {s['class']})",
+             f"  inputs: {', '.join(summary['inputs_used']) or 'none'}"
+             + (f" (missing: {', '.join(summary['inputs_missing'])})" if summary['inputs_missing'] else '')
+             + f"; baseline: {'yes' if summary['baseline']['used'] else 'no (absolute rules)'}"
+             + f"; speed {sp['median_rpm']:.0f} rpm" + (f" (Omega {sp['omega_ratio_median']:.2f})" if sp.get('omega_ratio_median') else '')]
+    for r in s['reasons'][:6]:
+        lines.append(f'  - {r}')
+    for e in summary['events'][:5]:
+        lines.append(f"  episode {e['onset_s']:.1f}-{(e['end_s'] if e['end_s'] is not None else e['onset_s'] + e['duration_s']):.1f} s: "
+                     f"{e['class']} peak {e['peak_label']} ({', '.join(list(e['indicators'])[:4])})")
+    for ch, z in summary['zones'].items():
+        lines.append(f"  {ch} vibration zone {z['zone']}: {z['quantity']} {z['value']:.3g} {z['unit']}")
+    return '\n'.join(lines)
+
+
+__all__ = ['AnalyzeError', 'Stream', 'analyze', 'human', 'is_input', 'open_stream', 'summarize']
