@@ -23,6 +23,7 @@ from .baseline import Baseline, load_config
 from .engine import LABELS, Diagnoser, Verdict, zones
 from .indicators import Geometry
 from .pipeline import FramePipeline, average_spectrum
+from rub_sim_node.cli import simulator_geometry
 
 BAG_SUFFIXES = ('.mcap', '.db3')
 FILE_SUFFIXES = ('.npz', '.csv', '.tsv', '.txt', '.tdms')
@@ -111,6 +112,7 @@ def open_file_stream(path: Path, options: Any = None) -> Stream:
                                        header=False if getattr(options, 'no_header', False) else None, options=options)
     bridge = Bridge(rig_cfg, source.fs)
     doc = rig_cfg.to_rig_config(f'file:{path}')
+    doc.update({k: v for k, v in simulator_geometry(path).items() if k not in doc})
     pairs = tuple(sorted({k for p in rig_cfg.planes for k, v in (('shaft', p.shaft), ('bearing', p.bearing)) if v}))
     first = rig_cfg.planes[0].name
 
@@ -175,7 +177,13 @@ def analyze(path: str | Path, *, baseline: Baseline | None = None, config: dict[
     t0 = time.perf_counter()
     cfg = config or load_config()
     stream = open_stream(path, options, plane)
-    geom = Geometry.from_rig_config(stream.rig)
+    rig = dict(stream.rig)
+    for key, opt in (('clearance_m', 'clearance'), ('stator_centre_m', 'stator_centre'),
+                     ('first_critical_speed_rad_s', 'critical_speed')):
+        v = getattr(options, opt, None) if options is not None else None
+        if v is not None:
+            rig[key] = v
+    geom = Geometry.from_rig_config(rig)
     d = Diagnoser(cfg, geom, baseline)
     if learn:
         d.start_learning()

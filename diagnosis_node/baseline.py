@@ -167,7 +167,7 @@ class Baseline:
     source: str = ''
 
     def band_of(self, speed_rad_s: float) -> int:
-        return int(math.floor(speed_rad_s * 60 / (2 * math.pi) / self.band_rpm))
+        return int(math.floor(speed_rad_s * 60 / (2 * math.pi) / self.band_rpm + 1e-9))   # 1800 rpm is in [1800, 1850)
 
     def add(self, channel: str, speed_rad_s: float, values: Mapping[str, float]) -> None:
         """Learn one healthy frame."""

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -137,9 +137,16 @@ def evaluate_channel(
     else:
         mode = 'absolute'
         level, cls = _absolute_rules(channel, ind, omega, cfg, temporal, f)
-    if orbit_level:
-        level = max(level, orbit_level) if cls == 'rub' else orbit_level
-        cls = 'rub'
+    if math.isfinite(duty):
+        # The orbit is a direct measurement of contact at the rubbing section: it grades the
+        # level.  Spectral rub evidence with the orbit inside the clearance is reported only.
+        if orbit_level:
+            return orbit_level, 'rub', mode, f
+        if cls == 'rub':
+            for i, fd in enumerate(f):
+                if fd.kind in ('rub', 'support'):
+                    f[i] = replace(fd, kind='info', text=fd.text + ' [orbit inside the clearance: check rig/config clearance]')
+            return 0, 'normal', mode, f
     return level, cls, mode, f
 
 
@@ -159,44 +166,55 @@ def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg
             out = t if not math.isfinite(out) else max(out, t)
         return out
 
+    lv = b['levels'][channel]
     rub = 0
     high, t_high = ind.get('high', math.nan), thr('high', b['min_excess'][channel])
+    grade = 1
     if math.isfinite(high) and math.isfinite(t_high) and high > t_high:
         f.append(Finding('harmonic_growth', channel, high, t_high, 1, 'rub', 'high-order harmonics (4X-8X) above healthy'))
         rub += 1
+        ratio = high / t_high
+        if lv['severe_harmonic_ratio'] and ratio > lv['severe_harmonic_ratio']:
+            grade = 3
+        elif lv['moderate_harmonic_ratio'] and ratio > lv['moderate_harmonic_ratio']:
+            grade = 2
     frac = ind.get('frac', math.nan)
     t_frac = max(thr('frac', b['fractional_min']), b['fractional_min'])
-    if math.isfinite(frac) and math.isfinite(t_frac) and frac > t_frac:
+    fractional = math.isfinite(frac) and math.isfinite(t_frac) and frac > t_frac
+    if fractional:
         f.append(Finding('fractional_growth', channel, frac, t_frac, 1, 'rub', 'fractional harmonics above healthy'))
         rub += 1
     # 1X changes steeply with speed (as omega^2 well below the critical speed), so it is compared
     # with the lowest (for a drop) and the highest (for a rise) healthy 1X of the neighbouring bands.
     ra1 = ind.get('Ra1', math.nan)
     mus = [m for bs in env if math.isfinite(m := bs.mean('Ra1')) and m > 0]
-    level = 1 if rub else 0
     cls = 'rub' if rub else 'normal'
     if math.isfinite(ra1) and mus:
         rel = ra1 / min(mus)
+        rise = ra1 / max(mus)
         if rel < 1 - b['sync_drop']:
             drop = 1 - rel
-            lvl = 3 if drop >= b['severe_sync_drop'] else 2 if drop >= b['moderate_sync_drop'] else 1
-            f.append(Finding('sync_limited', channel, rel, 1 - b['sync_drop'], lvl, 'support' if not rub else 'rub',
+            lvl = 3 if lv['severe_sync_drop'] and drop >= lv['severe_sync_drop'] else \
+                2 if lv['moderate_sync_drop'] and drop >= lv['moderate_sync_drop'] else 1
+            f.append(Finding('sync_limited', channel, rel, 1 - b['sync_drop'], lvl, 'rub' if rub else 'support',
                              '1X below healthy (the stator carries load)'))
             if rub:
-                level = max(level, lvl)
-        elif ra1 / max(mus) > 1 + b['sync_rise'] and not rub:
-            rel = ra1 / max(mus)
-            f.append(Finding('sync_growth', channel, rel, 1 + b['sync_rise'], 1, 'other',
-                             '1X above healthy with no rub harmonics (unbalance-like)'))
-            cls = 'other'
-            level = 1
+                grade = max(grade, lvl)
+        elif rise > 1 + b['sync_rise'] and not fractional:
+            # Rub limits 1X; more 1X with harmonics but no fractional ones is unbalance or
+            # looseness (paper 4.2: looseness has no fractional harmonics).
+            f.append(Finding('sync_growth', channel, rise, 1 + b['sync_rise'], 1, 'other',
+                             '1X above healthy and no fractional harmonics (unbalance- or looseness-like)'))
+            for i, fd in enumerate(f):
+                if fd.kind == 'rub' and fd.rule != 'orbit_contact':
+                    f[i] = replace(fd, kind='other')
+            return 1, 'other'
     h2, t_h2 = ind.get('h2', math.nan), thr('h2', 0.1)
     if not rub and math.isfinite(h2) and math.isfinite(t_h2) and h2 > t_h2:
         f.append(Finding('2x_growth', channel, h2, t_h2, 1, 'other',
                          '2X above healthy with no fractional or high-order growth (misalignment-like)'))
-        cls = 'other'
-        level = 1
-    return level, cls
+        return 1, 'other'
+    return (grade if rub else 0), cls
 
 
 def _absolute_rules(channel: str, ind: Mapping[str, float], omega: float, cfg: Mapping[str, Any],

@@ -1,7 +1,7 @@
 """``rubmon``: the one user CLI.
 
 Subcommands: ``record``, ``replay``, ``bag info``, ``bag reindex``, and from the capability
-modules in :data:`EXTENSION_MODULES`: ``simulate``, ``sweep``, ``ingest``, ``udp-send``.  Bad input exits with code 2 and a one-line message on stderr,
+modules in :data:`EXTENSION_MODULES`: ``simulate``, ``sweep``, ``ingest``, ``udp-send``, ``analyze``, ``accuracy``.  Bad input exits with code 2 and a one-line message on stderr,
 never a traceback.
 """
 
@@ -144,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: Modules that add subcommands with ``add_commands(subparsers)`` (heavy imports stay inside
 #: their command functions, so ``rubmon --help`` stays fast).
-EXTENSION_MODULES = ('rub_sim_node.cli', 'sensor_bridge.cli')
+EXTENSION_MODULES = ('rub_sim_node.cli', 'sensor_bridge.cli', 'diagnosis_node.cli')
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -36,3 +36,10 @@ def sensor_bridge() -> int:
     from sensor_bridge.node import main
 
     return main()
+
+
+def diagnosis_node() -> int:
+    single_threaded_blas()
+    from diagnosis_node.node import main
+
+    return main()

@@ -180,3 +180,32 @@ def add_commands(sub: Any) -> None:
     w.add_argument('--out', required=True, help='output directory')
     _common(w)
     w.set_defaults(func=cmd_sweep)
+
+
+def simulator_geometry(path: Path) -> dict[str, Any]:
+    """rig/config geometry keys from a ``rubmon simulate`` file's ``params`` (NPZ key or CSV
+    header line); {} for any other file."""
+    from .model import ModelError, RotorParams, first_critical_speed_rpm, stator_centre
+
+    text = None
+    try:
+        if path.suffix.lower() == '.npz':
+            with np.load(path, allow_pickle=False) as z:
+                if 'params' in z.files:
+                    text = str(z['params'])
+        elif path.suffix.lower() in ('.csv', '.tsv', '.txt'):
+            with open(path, encoding='utf8', errors='replace') as fh:
+                for _ in range(5):
+                    line = fh.readline().lstrip('# ').strip()
+                    if line.startswith('params:'):
+                        text = line[len('params:'):].strip()
+                        break
+        if not text:
+            return {}
+        p = RotorParams.from_dict(json.loads(text))
+        wn = first_critical_speed_rpm(p) * 2 * math.pi / 60
+    except (OSError, ValueError, KeyError, TypeError, ModelError):
+        return {}
+    return {'clearance_m': p.clearance_m, 'stator_centre_m': list(stator_centre(p)), 'rub_mode': p.rub_mode,
+            'plate_angle_rad': p.plate_angle_rad, 'plate_clearance_m': p.plate_clearance_m,
+            'first_critical_speed_rad_s': wn}

@@ -100,6 +100,8 @@ def cmd_ingest(a: argparse.Namespace, _ros: list[str]) -> int:
     from rotor_common.bag.codec import TYPESTORE, frame_cdr, serialize
     from rotor_common.bag.metadata import qos_dict
 
+    from rub_sim_node.cli import simulator_geometry
+
     from .bridge import Bridge
     from .config import RigConfig
 
@@ -115,6 +117,8 @@ def cmd_ingest(a: argparse.Namespace, _ros: list[str]) -> int:
         cfg = w.add_topic('/rig/config', C.STRING, qos=[qos_dict(history=1, depth=1, reliability=1, durability=1)])
         doc = rig.to_rig_config(f'file:{a.file}')
         doc['fs_hz'] = source.fs
+        # A `rubmon simulate` file carries its model: keep its clearance and critical speed.
+        doc.update({k: v for k, v in simulator_geometry(Path(a.file)).items() if k not in doc})
         w.write(cfg, t0, serialize(TYPESTORE.types[C.STRING](data=C.encode_rig_config(doc))))
         topics: dict[str, int] = {}
         f64 = TYPESTORE.types[C.FLOAT64]

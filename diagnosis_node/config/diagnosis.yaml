@@ -45,9 +45,13 @@ baseline:
   min_excess: {shaft: 0.01, bearing: 0.08}
   fractional_min: 0.03     # a new fractional component must reach 3 % of 1X
   sync_drop: 0.10          # 1X amplitude below (1 - this) x healthy: the stator carries load (rub-like only with other evidence)
-  sync_rise: 0.30          # 1X amplitude above (1 + this) x healthy without rub evidence: "other" (unbalance change)
-  moderate_sync_drop: 0.20 # 1X limited by this much: contact on a large part of each revolution
-  severe_sync_drop: 0.35
+  sync_rise: 0.30          # 1X above (1 + this) x healthy with no fractional growth: "other" (unbalance/looseness-like)
+  # Level from the spectra (when the orbit rule cannot grade it): the stator limits 1X more the
+  # longer it is in contact, and impacts add harmonics.  Chosen on the suite's tuning part only
+  # (grid search for accuracy, zero false alarms); 0 switches a criterion off.
+  levels:
+    shaft:   {moderate_sync_drop: 0.10, severe_sync_drop: 0.18, moderate_harmonic_ratio: 2.5, severe_harmonic_ratio: 0.0}
+    bearing: {moderate_sync_drop: 0.10, severe_sync_drop: 0.34, moderate_harmonic_ratio: 0.0, severe_harmonic_ratio: 3.0}
 
 # Absolute rules (no baseline at this speed).  The paper's thresholds are kept as indicators and
 # reported, but on this machine the oil film alone exceeds several of them (see README), so the
