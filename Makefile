@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.deps-installed
 # and create the venv with --system-site-packages) to use the system rclpy.
 EXTRAS ?= ros-wheels,test
 
-.PHONY: test demo install bench clean
+.PHONY: test demo install bench accuracy clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ bench: install
 	$(BIN)/python bench/bench_replay.py
 	$(BIN)/python bench/bench_sim.py
 	$(BIN)/python bench/bench_fvs.py
+
+# The diagnosis accuracy suite (about 5 min on 2 cores): the table, and bench/results/diagnosis_accuracy.json.
+accuracy: install
+	$(BIN)/rubmon accuracy
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -131,6 +131,11 @@ def evaluate_channel(
         f.append(Finding('orbit_contact', channel, duty, thr, orbit_level, 'rub',
                          'orbit reaches the clearance: contact duty'))
     omega = ind.get('omega_ratio', math.nan)
+    snr = ind.get('snr1', math.inf)
+    if not math.isfinite(duty) and snr < cfg['min_snr']:
+        f.append(Finding('low_snr', channel, snr, cfg['min_snr'], 0, 'info',
+                         '1X is not above the sensor noise: harmonic rules not applied'))
+        return 0, 'normal', 'unjudged (noise)', f
     if band is not None:
         mode = 'baseline'
         level, cls = _baseline_rules(channel, ind, band, cfg, f, envelope)
@@ -427,7 +432,8 @@ class Diagnoser:
             return None
         ind = frame_indicators(table, x, y, geometry=self.geometry, speed_rad_s=speed_rad_s, orbit=channel == 'shaft',
                                reverse_high_min=self.cfg['absolute']['reverse_high_min'],
-                               min_contact_fraction=self.cfg['contact_duty']['min_fraction'])
+                               min_contact_fraction=self.cfg['contact_duty']['min_fraction'],
+                               noise_margin=self.cfg['contact_duty']['noise_margin'])
         st.history.append(ind)
         st.frames += 1
         sm = smooth(list(st.history))
@@ -470,9 +476,16 @@ class Diagnoser:
         """Fuse the channels' latest assessments, debounce, and log episodes."""
         asm = [s.assessment for s in self.channels.values() if s.assessment is not None]
         inputs = tuple(a.channel for a in asm)
-        raw_level = max((a.level for a in asm if a.cls == 'rub'), default=0)
-        raw_cls = 'rub' if raw_level else ('other' if any(a.cls == 'other' for a in asm) else 'normal')
+        # A channel that measured the orbit against the clearance grades the level; the others
+        # then only add their reasons.  Without one, the worst channel counts.
+        orbit = [a for a in asm if math.isfinite(a.indicators.get('contact_duty', math.nan))]
+        graders = orbit or asm
+        raw_level = max((a.level for a in graders if a.cls == 'rub'), default=0)
+        raw_cls = 'rub' if raw_level else ('other' if any(a.cls == 'other' for a in graders) else 'normal')
         findings = tuple(fd for a in asm for fd in a.findings)
+        if orbit:
+            findings = tuple(fd if fd.channel in {a.channel for a in orbit} or fd.kind == 'info'
+                             else replace(fd, kind='info', text=fd.text + ' [graded by the shaft orbit]') for fd in findings)
         level = self.debouncer.update(raw_level)
         other = self.other_debouncer.update(1 if raw_cls == 'other' else 0)
         cls = 'rub' if level else ('other' if other else 'normal')

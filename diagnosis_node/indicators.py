@@ -39,6 +39,8 @@ INDICATOR_DOCS: Mapping[str, tuple[str, str]] = {
     'rms': ('largest r.m.s. (AC) of x and y, channel unit', 'ISO 20816'),
     'alpha1': ('1X major-axis angle, rad', '3'),
     'omega_ratio': ('Omega = omega / omega_n (NaN when omega_n is unknown)', '4.1'),
+    'noise': ('sensor-noise r.m.s. per direction from the second differences (robust), channel unit', '-'),
+    'snr1': ('Ra(1X) / the noise floor of one order of the FVS (0.09 noise sqrt(1024/N))', '-'),
 }
 
 #: Orders whose exceedance counts as "high-order harmonics".
@@ -218,18 +220,35 @@ def waveform_indicators(x: np.ndarray, y: np.ndarray, table: np.ndarray) -> dict
     return out
 
 
-def orbit_indicators(x: np.ndarray, y: np.ndarray, geometry: Geometry, min_fraction: float = 0.0) -> dict[str, float]:
+def noise_rms(x: np.ndarray, y: np.ndarray) -> float:
+    """White sensor-noise r.m.s. per direction, from the second differences of the samples.
+
+    The second difference of white noise has r.m.s. sqrt(6) sigma, while a running-speed
+    harmonic of amplitude A at f << fs contributes only A (2 pi f / fs)^2; the median absolute
+    value (/0.6745) ignores the few samples an impact makes sharp.
+    """
+    d = np.concatenate([np.diff(np.asarray(x, float), 2), np.diff(np.asarray(y, float), 2)])
+    if not len(d):
+        return math.nan
+    return float(np.median(np.abs(d)) / 0.6745 / math.sqrt(6))
+
+
+def orbit_indicators(x: np.ndarray, y: np.ndarray, geometry: Geometry, min_fraction: float = 0.0,
+                     noise: float = 0.0, noise_margin: float = 2.0) -> dict[str, float]:
     """Shaft orbit against the clearance (absolute shaft position on the wire, metres).
 
     ``contact_duty`` is the fraction of samples at or beyond the clearance: the disk probes
     measure the rubbing section itself, so this is the contact duty the labels are defined by
     (it can only be computed when ``rig/config`` gives the clearance and the stator centre).
-    Fractions below ``min_fraction`` are reported as 0.
+    A sample counts when it is beyond the clearance by ``noise_margin`` x the noise r.m.s., so
+    that probe noise on an orbit that grazes the clearance is not taken for contact.  Fractions
+    below ``min_fraction`` are reported as 0.
     """
     if not geometry.orbit_ready:
         return {'contact_duty': math.nan, 'clearance_usage': math.nan}
     e, c = geometry.excursion(np.asarray(x, float), np.asarray(y, float))
-    duty = float(np.mean(e >= c))
+    margin = noise_margin * noise if math.isfinite(noise) else 0.0
+    duty = float(np.mean(e >= c + margin))
     return {'contact_duty': duty if duty >= min_fraction else 0.0, 'clearance_usage': float(np.max(e) / c)}
 
 
@@ -243,13 +262,17 @@ def frame_indicators(
     orbit: bool = False,
     reverse_high_min: float = 0.10,
     min_contact_fraction: float = 0.0,
+    noise_margin: float = 2.0,
 ) -> dict[str, float]:
     """All indicators of one frame: spectrum, waveform (if given) and orbit (if ``orbit``)."""
     out = spectrum_indicators(table, reverse_high_min=reverse_high_min)
     if x is not None and y is not None:
         out.update(waveform_indicators(x, y, table))
+        out['noise'] = noise = noise_rms(x, y)
+        floor = 0.09 * noise * math.sqrt(1024 / max(len(x), 1))
+        out['snr1'] = out['Ra1'] / floor if floor > 0 and math.isfinite(out['Ra1']) else math.inf
         if orbit and geometry is not None:
-            out.update(orbit_indicators(x, y, geometry, min_contact_fraction))
+            out.update(orbit_indicators(x, y, geometry, min_contact_fraction, noise, noise_margin))
     wn = geometry.first_critical_speed_rad_s if geometry is not None else None
     out['omega_ratio'] = speed_rad_s / wn if wn and math.isfinite(speed_rad_s) else math.nan
     return out
@@ -281,4 +304,4 @@ def smooth(history: Sequence[Mapping[str, float]]) -> dict[str, float]:
 
 
 __all__ = ['FRACTIONAL_ORDERS', 'Geometry', 'HIGH_ORDERS', 'INDICATOR_DOCS', 'axis_amplitudes', 'frame_indicators',
-           'orbit_indicators', 'smooth', 'spectrum_indicators', 'waveform_indicators']
+           'noise_rms', 'orbit_indicators', 'smooth', 'spectrum_indicators', 'waveform_indicators']

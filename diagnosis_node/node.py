@@ -45,7 +45,7 @@ from .pipeline import FramePipeline
 CHANNEL_TOPICS = {'shaft': (C.SHAFT_DISPLACEMENT, C.FVS_SHAFT), 'bearing': (C.BEARING_VELOCITY, C.FVS_BEARING)}
 #: Indicators shown as KeyValues in the rub status (per channel).
 SHOWN = ('Ra1', 'h2', 'h3', 'high', 'h56', 'frac', 'ratio1', 'clip', 'irregularity', 'crest_x', 'crest_y',
-         'contact_duty', 'clearance_usage', 'angle_jump_deg', 'slope_3x')
+         'contact_duty', 'clearance_usage', 'angle_jump_deg', 'slope_3x', 'rb1_sign_changes', 'snr1')
 ZONE_LEVEL = {'A': 0, 'B': 0, 'C': 1, 'D': 2, '': 3}
 
 
@@ -76,6 +76,8 @@ class DiagnosisNode(Node):
         self.hardware_id = declare(self, 'hardware_id', 'rotor', 'hardware_id of the statuses (the machine)')
         self._overrides: dict[str, Any] = {}
         for key, value in flatten(default_config()).items():
+            if isinstance(value, list):
+                value = [float(x) for x in value]   # a ROS array has one element type
             v = self.declare_parameter(key, value, ParameterDescriptor(description=f'diagnosis.yaml: {key}')).value
             if v != value:
                 self._overrides[key] = list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v

@@ -173,6 +173,12 @@ def learn_baselines(cfg: dict[str, Any], quick: bool = False) -> dict[str, Basel
     p = RotorParams(clearance_m=HEALTHY_CLEARANCE, plate_clearance_m=HEALTHY_CLEARANCE)
     res = sweep(p, rpm, settle_s=1.0, keep_s=1.2, fs=FS)
     wn = critical_speed()
+    # A healthy commissioning run-up too, at another rate than the scored run-ups (600 -> 3000
+    # rpm in 40 s, not 24 s): transients through the speed range are part of "healthy".
+    sim = Simulator(p, SpeedProfile((0.0, 1.0, 41.0), (600.0, 600.0, 3000.0)), fs=FS)
+    blk = concat([sim.step(N) for _ in range(int((8 if quick else 41) * FS / N))])
+    skip = int(1.0 * FS)
+    runup = ({k: blk[k][skip:].copy() for k in ('shaft_x', 'shaft_y', 'bearing_x', 'bearing_y')}, blk['omega'][skip:].copy())
     out = {}
     for lvl in NOISE:
         d = Diagnoser(cfg, _geometry(p, wn))
@@ -180,8 +186,10 @@ def learn_baselines(cfg: dict[str, Any], quick: bool = False) -> dict[str, Basel
         for i, r in enumerate(rpm):
             sig = _add_noise({k: res.signals[k][i] for k in ('shaft_x', 'shaft_y', 'bearing_x', 'bearing_y')}, lvl, 1000 + i)
             _judge(d, _frames(sig, np.full(len(sig['shaft_x']), r * 2 * math.pi / 60), ('shaft', 'bearing'), cfg), ('shaft', 'bearing'))
+        sig, speed = runup
+        _judge(d, _frames(_add_noise(sig, lvl, 2000), speed, ('shaft', 'bearing'), cfg), ('shaft', 'bearing'))
         bl = d.stop_learning()
-        bl.source = f'suite healthy sweep, noise {lvl}'
+        bl.source = f'suite healthy sweep and run-up, noise {lvl}'
         out[lvl] = bl
     return out
 

@@ -3,7 +3,7 @@
 # comment beside it and in README.md "Diagnosis".  Units are SI unless a key says otherwise.
 
 # Orders the indicators read from each spectrum (fvs_node publishes these by default).
-orders: [0.3333333333333333, 0.5, 0.6666666666666666, 1, 2, 3, 4, 5, 6, 7, 8]
+orders: [0.3333333333333333, 0.5, 0.6666666666666666, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
 
 # Debounce: a level is raised after `raise_frames` consecutive frames at or above it, and
 # lowered one step after `clear_frames` consecutive frames below it (hysteresis).
@@ -23,6 +23,12 @@ first_critical_speed_rad_s: 0.0
 # Frames below this speed are not judged (slow roll, start-up): rad/s.
 min_speed_rad_s: 20.0
 
+# A channel is judged only when its 1X stands this far above the noise floor of one FVS order
+# (Ra(1X) / (0.09 x noise r.m.s.)): below it every harmonic ratio is mostly sensor noise.  At 20
+# the ratios scatter by ~0.05.  (The model's housing velocity at 600 rpm is ~0.001 mm/s, under a
+# 0.002 mm/s velocity-sensor noise.)
+min_snr: 20.0
+
 # Severity levels from the contact duty (fraction of time in contact), the physical meaning of
 # mild / moderate / severe used both by the orbit rule and by the accuracy suite's labels:
 # mild: local, intermittent touches; moderate: contact on a sizeable part of every revolution;
@@ -31,7 +37,8 @@ contact_duty:
   mild: 0.0                # any contact at all
   moderate: 0.15
   severe: 0.40
-  min_fraction: 0.005      # fewer samples than this in contact do not count (noise on a grazing orbit)
+  min_fraction: 0.005      # fewer samples than this in contact do not count
+  noise_margin: 2.0        # a sample counts beyond clearance + this x the probe-noise r.m.s. (grazing orbits)
 
 # Baseline: healthy statistics per speed band (learned from a healthy bag or the first minutes).
 baseline:

@@ -34,7 +34,8 @@ PREFIX = Path(sys.prefix)
 #: Every ROS package this distribution installs.
 PACKAGES = ('rotor_common', 'rub_sim_node', 'fvs_node', 'diagnosis_node', 'sensor_bridge')
 #: The real executables per package.  Each issue that delivers a node adds it here.
-EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}, 'fvs_node': {'fvs_node'}, 'sensor_bridge': {'sensor_bridge'}}
+EXECUTABLES = {'rotor_common': {'record', 'replay'}, 'rub_sim_node': {'rub_sim_node'}, 'fvs_node': {'fvs_node'}, 'sensor_bridge': {'sensor_bridge'},
+               'diagnosis_node': {'diagnosis_node'}}
 
 
 def ament_env() -> dict[str, str]:
@@ -260,3 +261,27 @@ def test_sensor_bridge_plays_a_file_across_processes(context, executor, namespac
         spin_until(executor, lambda: len(got) >= 3, timeout=60, what='3 frames')
     assert run['codes'] == [0], run.get('outputs')
     assert got[1].header.sample_index - got[0].header.sample_index == 1024
+
+
+def test_sim_fvs_diagnosis_across_processes(context, executor, namespace):
+    """`ros2 run` of rub_sim_node (1800 rpm, the model's clearance: intermittent rub), fvs_node and
+    diagnosis_node as three processes: rub/severity reports a rub, and the rub status on
+    /diagnostics carries this namespace's hardware_id."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import UInt8
+
+    hwid = f'rig{namespace}'
+    with _processes([str(resolve('rub_sim_node', 'rub_sim_node')), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'rpm:=1800.0'],
+                    [str(resolve('fvs_node', 'fvs_node')), '--ros-args', '-r', f'__ns:={namespace}'],
+                    [str(resolve('diagnosis_node', 'diagnosis_node')), '--ros-args', '-r', f'__ns:={namespace}',
+                     '-p', f'hardware_id:={hwid}']) as run:
+        probe = Node('probe', namespace=namespace, context=context)
+        executor.add_node(probe)
+        sev: list[int] = []
+        rub: list = []
+        probe.create_subscription(UInt8, C.RUB_SEVERITY.name, lambda m: sev.append(m.data), qos_profile(C.RUB_SEVERITY.qos))
+        probe.create_subscription(DiagnosticArray, '/diagnostics',
+                                  lambda m: rub.extend(s for s in m.status if s.hardware_id == hwid and s.name == 'diagnosis_node: rub'), 10)
+        spin_until(executor, lambda: sev and max(sev) >= 1, timeout=90, what='a rub on rub/severity')
+        spin_until(executor, lambda: any(s.level[0] in (1, 2) and 'rub' in s.message for s in rub), timeout=20, what='rub status')
+    assert run['codes'] == [0, 0, 0], run.get('outputs')

@@ -257,3 +257,23 @@ def test_either_channel_alone_and_both():
     assert set(d.step(0.2).inputs) == {'bearing', 'shaft'}
     d.forget('bearing')
     assert d.step(0.4).inputs == ('shaft',)
+
+
+def test_accuracy_suite_command_writes_consistent_results(tmp_path, capsys):
+    """`rubmon accuracy --quick` runs the labelled suite end to end: every case is scored for each
+    input set with and without baseline, each confusion matrix counts its cases, labels come from
+    the simulator's contact duty, and the table is printed."""
+    from diagnosis_node.suite import INPUT_SETS, label_of
+    from rotor_common.cli import main as rubmon
+
+    out = tmp_path / 'acc.json'
+    assert rubmon(['accuracy', '--quick', '--quiet', '--out', str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert set(r['by_inputs']) == {f'{s}|{b}' for s in INPUT_SETS for b in ('baseline', 'no-baseline')}
+    for key, m in r['by_inputs'].items():
+        for part in ('held_out', 'tuning'):
+            assert sum(map(sum, m[part]['confusion'])) == m[part]['cases']
+    assert all(row['label'] == label_of(row['cf']) for row in r['rows'])
+    assert {row['kind'] for row in r['rows']} == {'healthy', 'rub'}
+    assert r['by_inputs']['shaft|no-baseline']['all_healthy_false_alarms']['false_alarms'] == 0
+    assert 'held-out acc' in capsys.readouterr().out
