@@ -168,12 +168,30 @@ def _clean(v: Any) -> Any:
     return v
 
 
+@dataclass
+class Analysis:
+    """Everything one analysis produced: the summary, and the traces reports draw from."""
+
+    path: Path
+    summary: dict[str, Any]
+    diagnoser: Diagnoser
+    pipeline: FramePipeline
+    rig: dict[str, Any]
+
+
 def analyze(path: str | Path, *, baseline: Baseline | None = None, config: dict[str, Any] | None = None,
             options: Any = None, plane: str | None = None, learn: bool = False) -> tuple[dict[str, Any], Diagnoser]:
     """Run the diagnosis over one input; returns (summary dict, diagnoser).
 
     With ``learn`` every frame is also learned into a new healthy baseline (``diagnoser.learning``).
     """
+    a = run(path, baseline=baseline, config=config, options=options, plane=plane, learn=learn, keep_frames=False)
+    return a.summary, a.diagnoser
+
+
+def run(path: str | Path, *, baseline: Baseline | None = None, config: dict[str, Any] | None = None,
+        options: Any = None, plane: str | None = None, learn: bool = False, keep_frames: bool = True) -> Analysis:
+    """:func:`analyze`, keeping the per-frame traces (for ``rubmon report``)."""
     t0 = time.perf_counter()
     cfg = config or load_config()
     stream = open_stream(path, options, plane)
@@ -187,7 +205,8 @@ def analyze(path: str | Path, *, baseline: Baseline | None = None, config: dict[
     d = Diagnoser(cfg, geom, baseline)
     if learn:
         d.start_learning()
-    pipe = FramePipeline(d, stream.pairs)
+    pipe = FramePipeline(d, stream.pairs, keep_spectra=True)
+    pipe.max_samples_frames = 4000 if keep_frames else 0
     frames = 0
     for pair, header, samples, table in stream.items:
         frames += 1
@@ -199,7 +218,11 @@ def analyze(path: str | Path, *, baseline: Baseline | None = None, config: dict[
         raise AnalyzeError(f'{path}: no frames in the input')
     summary = summarize(path, stream, pipe, d, baseline)
     summary['analysis_s'] = round(time.perf_counter() - t0, 3)
-    return _clean(summary), d
+    if not keep_frames:
+        for tr in pipe.trace.values():
+            tr.kept.clear()
+            tr.indicators.clear()
+    return Analysis(Path(path), _clean(summary), d, pipe, rig)
 
 
 def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnoser, baseline: Baseline | None) -> dict[str, Any]:
@@ -281,4 +304,4 @@ def human(summary: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
-__all__ = ['AnalyzeError', 'Stream', 'analyze', 'human', 'is_input', 'open_stream', 'summarize']
+__all__ = ['Analysis', 'AnalyzeError', 'Stream', 'analyze', 'run', 'human', 'is_input', 'open_stream', 'summarize']

@@ -50,13 +50,30 @@ def cmd_analyze(a: argparse.Namespace, _ros: list[str]) -> int:
     return status
 
 
+def cmd_report(a: argparse.Namespace, _ros: list[str]) -> int:
+    from .analyze import run
+    from .baseline import Baseline, load_config
+    from .report import write_report
+
+    cfg = load_config(a.config_yaml)
+    baseline = Baseline.load(a.baseline) if a.baseline else None
+    path = a.input[0]
+    out = Path(a.out)
+    analysis = run(path, baseline=baseline, config=cfg, options=a, plane=a.plane)
+    res = write_report(analysis, out, progress=not a.quiet, check_paper=not a.no_paper_check)
+    s = res['summary']['severity']
+    print(f"{path}: {s['label'].upper()} (level {s['level']}, class {s['class']}); "
+          f"report: {res['report']} ({len(res['figures'])} figures)")
+    return 0
+
+
 def cmd_accuracy(a: argparse.Namespace, _ros: list[str]) -> int:
     from .suite import run_suite, table
 
     result = run_suite(quick=a.quick, progress=not a.quiet, workers=a.workers)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1, allow_nan=False))
+    out.write_text(json.dumps(result, separators=(',', ':'), allow_nan=False))   # ~3 MB: one row per case and input set
     print(table(result))
     print(f'{result["cases"]} cases (simulated in {result["simulation_s"]} s); written to {out}')
     return 0
@@ -87,6 +104,20 @@ def add_commands(sub: Any) -> None:
     p.add_argument('--critical-speed', type=float, metavar='RAD_S', help='first critical speed, rad/s (for Omega rules)')
     add_mapping_options(p)
     p.set_defaults(func=cmd_analyze)
+
+    r = sub.add_parser('report', help='figures and report.md for a bag, a recorded file or a sweep directory')
+    r.add_argument('input', nargs='+')
+    r.add_argument('--out', required=True, help='report directory (one sub-directory per input when several)')
+    r.add_argument('--baseline', help='healthy baseline JSON to judge against')
+    r.add_argument('--diagnosis-config', dest='config_yaml', help='diagnosis thresholds YAML')
+    r.add_argument('--plane', help='plane (topic namespace) of a multi-plane bag')
+    r.add_argument('--clearance', type=float, metavar='M')
+    r.add_argument('--stator-centre', type=_xy, metavar='X,Y')
+    r.add_argument('--critical-speed', type=float, metavar='RAD_S')
+    r.add_argument('--no-paper-check', action='store_true', help='skip the model sweep behind the paper-check table')
+    r.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_mapping_options(r)
+    r.set_defaults(func=cmd_report)
 
     q = sub.add_parser('accuracy', help='run the labelled simulator suite and print the confusion table')
     q.add_argument('--quick', action='store_true', help='a small subset (about 100 cases)')

@@ -26,10 +26,17 @@ class ChannelTrace:
 
     frames: int = 0
     skipped: int = 0
+    fs: float = 0.0
     problems: dict[str, int] = field(default_factory=dict)
     spectra: list[FullVectorSpectrum] = field(default_factory=list)
     speeds: list[float] = field(default_factory=list)
     times: list[float] = field(default_factory=list)
+    indicators: list[dict[str, float]] = field(default_factory=list)
+    flags: list[int] = field(default_factory=list)
+    #: The frames' samples (the first ``max_samples_frames``), for waveform and orbit plots.
+    samples: list[np.ndarray] = field(default_factory=list)
+    #: The last frame: (t_s, speed, flags, samples).
+    kept: dict[str, tuple[float, float, int, np.ndarray]] = field(default_factory=dict)
 
 
 class FramePipeline:
@@ -54,6 +61,8 @@ class FramePipeline:
         self.trace = {c: ChannelTrace() for c in self.channels}
         self.verdicts: list[Verdict] = []
         self._pending: dict[int, set[str]] = {}
+        #: Frames per channel whose samples are kept (4000 frames of 1024 x 2: 65 MB).
+        self.max_samples_frames = 4000
 
     def spectrum(self, header: FrameHeader, samples: np.ndarray) -> tuple[FullVectorSpectrum, float]:
         """FVS of one frame with the speed from the header (estimated when the header has none)."""
@@ -69,6 +78,7 @@ class FramePipeline:
         """One frame of one channel; returns the verdict when the tick is complete."""
         tr = self.trace.setdefault(channel, ChannelTrace())
         tr.frames += 1
+        tr.fs = header.fs
         t = header.sample_index / header.fs
         problem = None
         if samples.ndim != 2 or samples.shape[1] != 2 or len(samples) < 16:
@@ -85,11 +95,16 @@ class FramePipeline:
             tr.problems[problem] = tr.problems.get(problem, 0) + 1
             self.d.forget(channel)
             return self._complete(channel, header.sample_index, t)
+        a = self.d.update(channel, spec.table(), samples[:, 0], samples[:, 1], speed_rad_s=speed, t_s=t)
         if self.keep:
             tr.spectra.append(spec)
             tr.speeds.append(speed)
             tr.times.append(t)
-        self.d.update(channel, spec.table(), samples[:, 0], samples[:, 1], speed_rad_s=speed, t_s=t)
+            tr.flags.append(int(header.flags))
+            tr.indicators.append(dict(a.indicators) if a is not None else {})
+            if len(tr.samples) < self.max_samples_frames:
+                tr.samples.append(samples.copy())
+            tr.kept['last'] = (t, speed, int(header.flags), samples.copy())
         return self._complete(channel, header.sample_index, t)
 
     def feed_table(self, channel: str, header: FrameHeader, table: np.ndarray) -> Verdict | None:
@@ -122,6 +137,18 @@ class FramePipeline:
         v = self.d.step(t)
         self.verdicts.append(v)
         return v
+
+    def representative(self, channel: str) -> tuple[float, float, int, np.ndarray] | None:
+        """The frame to show: the first at the recording's peak debounced level (the last frame
+        when nothing was ever raised), as (t_s, speed, flags, samples)."""
+        tr = self.trace.get(channel)
+        if tr is None or not tr.samples:
+            return None
+        peak = max((v.level for v in self.verdicts), default=0)
+        t_pick = next((v.t_s for v in self.verdicts if v.level == peak), None) if peak > 0 else None
+        times = np.array(tr.times[:len(tr.samples)])
+        i = int(np.argmin(np.abs(times - t_pick))) if t_pick is not None else len(tr.samples) - 1
+        return tr.times[i], tr.speeds[i], tr.flags[i], tr.samples[i]
 
     def max_level(self, start_s: float = -math.inf) -> int:
         return max((v.level for v in self.verdicts if v.t_s >= start_s), default=0)
