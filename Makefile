@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.deps-installed
 # and create the venv with --system-site-packages) to use the system rclpy.
 EXTRAS ?= ros-wheels,test
 
-.PHONY: test demo install bench accuracy clean
+.PHONY: test demo demo-processes install bench accuracy clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ test: install
 
 demo: install
 	$(BIN)/python -m rotor_common.demo
+
+# The same graph as separate processes, the way `ros2 run` starts them on the rig PC (real time).
+demo-processes: install
+	$(BIN)/python -m rotor_common.demo --processes
 
 bench: install
 	$(BIN)/python bench/bench_codec.py

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -39,8 +39,10 @@ class Stream:
 
     kind: str
     rig: dict[str, Any]
-    items: Iterator[tuple[str, C.FrameHeader, np.ndarray | None, np.ndarray | None]]
+    items: Iterator[tuple[str, C.FrameHeader, np.ndarray | None, np.ndarray | None, int]]
     pairs: tuple[str, ...]
+    #: Later ``rig/config`` documents (log time ns, doc): the rig changed during the recording.
+    rig_updates: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
 
 
 def is_input(path: str | Path) -> bool:
@@ -79,33 +81,35 @@ def open_bag_stream(path: Path, plane: str | None = None) -> Stream:
     mine = {t: pp[1] for t, pp in sample_topics.items() if pp[0] == plane}
     frame_topics = {t: p for t, p in mine.items() if C.spec_for(t).kind == 'samples'}
     use = frame_topics or mine
-    rig: dict[str, Any] = {}
-    cfg_topics = [t for t in topics if C.spec_for(t) is C.RIG_CONFIG]
+    updates: list[tuple[int, dict[str, Any]]] = []
+    ns = f'/{plane}' if plane else ''
+    cfg_topics = [t for t in topics if C.spec_for(t) is C.RIG_CONFIG and t in (f'{ns}/rig/config', '/rig/config')]
     if cfg_topics:
         for m in read_messages(path, cfg_topics[:1]):
             try:
-                rig = C.decode_rig_config(m.deserialize().data)
+                updates.append((m.log_time_ns, C.decode_rig_config(m.deserialize().data)))
             except C.ContractError:
-                rig = {}
-            break
+                continue
+    rig = updates[0][1] if updates else {}
 
     def items():
-        for topic, _t, value in read_frames(path, list(use)):
+        for topic, t_ns, value in read_frames(path, list(use)):
             pair = use[topic]
             if isinstance(value, C.Frame):
-                yield pair, value.header, value.samples, None
+                yield pair, value.header, value.samples, None, t_ns
             else:
-                yield pair, value.header, None, value.table
+                yield pair, value.header, None, value.table, t_ns
 
-    return Stream('bag' if frame_topics else 'bag (spectra only)', rig, items(), tuple(sorted(set(use.values()))))
+    return Stream('bag' if frame_topics else 'bag (spectra only)', rig, items(), tuple(sorted(set(use.values()))), updates[1:])
 
 
 def open_file_stream(path: Path, options: Any = None) -> Stream:
     """Frames of a recorded file through the bridge (simulator convention by default)."""
     from sensor_bridge.bridge import Bridge
-    from sensor_bridge.cli import open_file_source
+    from sensor_bridge.cli import default_mapping_options, open_file_source
     from sensor_bridge.config import RigConfig
 
+    options = options if options is not None else default_mapping_options()
     rig_cfg = RigConfig.load(options.config) if options is not None and getattr(options, 'config', None) else None
     rig_cfg, source = open_file_source(path, rig_cfg, fs=getattr(options, 'fs', None),
                                        delimiter=getattr(options, 'delimiter', None),
@@ -120,7 +124,7 @@ def open_file_stream(path: Path, options: Any = None) -> Stream:
         for block in source.blocks():
             for fr in bridge.process(block):
                 if fr.plane == first:
-                    yield fr.pair, fr.header, fr.samples, None
+                    yield fr.pair, fr.header, fr.samples, None, 0
 
     return Stream('file', doc, items(), pairs)
 
@@ -196,20 +200,19 @@ def run(path: str | Path, *, baseline: Baseline | None = None, config: dict[str,
     cfg = config or load_config()
     stream = open_stream(path, options, plane)
     rig = dict(stream.rig)
-    for key, opt in (('clearance_m', 'clearance'), ('stator_centre_m', 'stator_centre'),
-                     ('first_critical_speed_rad_s', 'critical_speed')):
-        v = getattr(options, opt, None) if options is not None else None
-        if v is not None:
-            rig[key] = v
-    geom = Geometry.from_rig_config(rig)
+    geom = _geometry(rig, options)
     d = Diagnoser(cfg, geom, baseline)
     if learn:
         d.start_learning()
     pipe = FramePipeline(d, stream.pairs, keep_spectra=True)
     pipe.max_samples_frames = 4000 if keep_frames else 0
     frames = 0
-    for pair, header, samples, table in stream.items:
+    updates = list(stream.rig_updates)
+    for pair, header, samples, table, t_ns in stream.items:
         frames += 1
+        while updates and updates[0][0] <= t_ns:
+            rig.update(updates.pop(0)[1])          # the rig changed (e.g. the fault plate moved)
+            d.set_geometry(_geometry(rig, options))
         if samples is not None:
             pipe.feed(pair, header, samples)
         else:
@@ -223,6 +226,17 @@ def run(path: str | Path, *, baseline: Baseline | None = None, config: dict[str,
             tr.kept.clear()
             tr.indicators.clear()
     return Analysis(Path(path), _clean(summary), d, pipe, rig)
+
+
+def _geometry(rig: dict[str, Any], options: Any) -> Geometry:
+    """Geometry from rig/config, with the command-line overrides."""
+    doc = dict(rig)
+    for key, opt in (('clearance_m', 'clearance'), ('stator_centre_m', 'stator_centre'),
+                     ('first_critical_speed_rad_s', 'critical_speed')):
+        v = getattr(options, opt, None) if options is not None else None
+        if v is not None:
+            doc[key] = v
+    return Geometry.from_rig_config(doc)
 
 
 def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnoser, baseline: Baseline | None) -> dict[str, Any]:

@@ -377,11 +377,7 @@ class Diagnoser:
     def __init__(self, config: Mapping[str, Any] | None = None, geometry: Geometry | None = None,
                  baseline: Baseline | None = None) -> None:
         self.cfg = dict(config) if config is not None else load_config()
-        g = geometry or Geometry()
-        if g.first_critical_speed_rad_s is None and self.cfg['first_critical_speed_rad_s'] > 0:
-            g = Geometry(g.clearance_m, g.stator_centre_m, g.rub_mode, g.plate_angle_rad, g.plate_clearance_m,
-                         float(self.cfg['first_critical_speed_rad_s']))
-        self.geometry = g
+        self.set_geometry(geometry or Geometry())
         self.baseline = baseline
         self.learning: Baseline | None = None
         self.channels: dict[str, _ChannelState] = {}
@@ -390,6 +386,23 @@ class Diagnoser:
         self.episodes: list[Episode] = []
         self._open: Episode | None = None
         self.last: Verdict | None = None
+
+    def set_geometry(self, g: Geometry) -> None:
+        """New rig geometry (a ``rig/config`` update: the fault plate moved); the state is kept."""
+        if g.first_critical_speed_rad_s is None and self.cfg['first_critical_speed_rad_s'] > 0:
+            g = replace(g, first_critical_speed_rad_s=float(self.cfg['first_critical_speed_rad_s']))
+        self.geometry = g
+
+    def set_config(self, config: Mapping[str, Any]) -> None:
+        """New thresholds; the baseline, geometry, episodes and debounce state are kept."""
+        self.cfg = dict(config)
+        for deb in (self.debouncer, self.other_debouncer):
+            deb.raise_frames = int(self.cfg['debounce']['raise_frames'])
+            deb.clear_frames = int(self.cfg['debounce']['clear_frames'])
+            deb.history = deque(deb.history, maxlen=max(deb.raise_frames, deb.clear_frames))
+        for st in self.channels.values():
+            st.history = deque(st.history, maxlen=int(self.cfg['smoothing_frames']))
+        self.set_geometry(self.geometry)
 
     # -- baseline learning
 

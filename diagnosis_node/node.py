@@ -159,12 +159,10 @@ class DiagnosisNode(Node):
         return SetParametersResult(successful=True)
 
     def _rebuild(self) -> None:
-        """A new Diagnoser with the current config and geometry, keeping the baseline."""
-        learning = self.d.learning
-        d = Diagnoser(self.cfg, Geometry.from_rig_config(self.rig), self.d.baseline)
-        d.learning = learning
-        self.d = d
-        self._pipe = FramePipeline(self.d, ('shaft', 'bearing'), keep_spectra=False)
+        """Apply the current config and rig geometry; the baseline, episodes and debounce state stay."""
+        self.d.set_config(self.cfg)
+        self.d.set_geometry(Geometry.from_rig_config(self.rig))
+        self._pipe.orders = tuple(float(o) for o in self.cfg['orders'])
 
     def _stop_learning(self) -> str:
         bl = self.d.stop_learning(use=True)

@@ -163,7 +163,10 @@ def average_spectrum(spectra: list[FullVectorSpectrum]) -> dict[str, Any]:
     Ra = np.array([s.Ra for s in spectra])
     Rb = np.array([s.Rb for s in spectra])
     ratio = np.array([s.ratio for s in spectra])
-    with np.errstate(invalid='ignore'):
+    import warnings
+
+    with np.errstate(invalid='ignore'), warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)   # an order unresolved in every frame stays NaN
         ra = np.sqrt(np.nanmean(Ra ** 2, axis=0))
         rb = np.sign(np.nanmean(Rb, axis=0)) * np.sqrt(np.nanmean(Rb ** 2, axis=0))
         al = np.array([s.alpha for s in spectra])

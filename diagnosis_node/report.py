@@ -12,6 +12,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -541,11 +542,16 @@ def paper_check() -> list[dict[str, str]]:
         f'bearing 5X = {b56[0]:.2f}, 6X = {b56[1]:.2f} of 1X; Rb(5X) {"<" if b56rb[0] < 0 else ">="} 0, Rb(6X) {"<" if b56rb[1] < 0 else ">="} 0',
         max(b56) > 0.1 and min(b56rb) < 0, 'housing harmonics here come from the oil film; their precession follows the film')
     ra1 = np.array([F['shaft'][i].Ra[list(F['shaft'][i].order).index(1.0)] for i in range(len(rpm))])
-    mono = bool(np.all(np.diff(ra1) > -1e-12 * ra1.max()))
     ipk = int(np.argmax(ra1))
-    row('4.1.2 (Fig. 7): shaft 1X principal vector rises monotonically with speed, no peak at the critical speed',
-        f'shaft Ra(1X) from {ra1[0] * 1e6:.1f} to {ra1[-1] * 1e6:.1f} um, maximum at {rpm[ipk]:.0f} rpm; monotonic: {mono}', mono,
-        'the rub limits the excursion to about 1.2 c once the rotor touches (from 1700 rpm), flattening the resonance')
+    drops = -np.diff(ra1) / ra1[:-1]
+    worst = int(np.argmax(drops))
+    ic = at(crit)
+    local_peak = 0 < ic < len(rpm) - 1 and ra1[ic] > ra1[ic - 1] and ra1[ic] > ra1[ic + 1]
+    row('4.1.2 (Fig. 7): shaft 1X principal vector rises with speed, no resonance peak at the critical speed',
+        f'shaft Ra(1X) {ra1[0] * 1e6:.1f} -> {ra1[-1] * 1e6:.1f} um, maximum at {rpm[ipk]:.0f} rpm, no peak at {crit:.0f} rpm: '
+        f'{not local_peak}; largest dip {max(drops[worst], 0) * 100:.1f} % at {rpm[worst + 1]:.0f} rpm',
+        ipk == len(rpm) - 1 and not local_peak,
+        'the rub limits the excursion to about 1.2 c once the rotor touches (from 1700 rpm)')
     b1 = np.array([F['bearing'][i].Ra[1] for i in range(len(rpm))])
     b2 = np.array([F['bearing'][i].Ra[2] for i in range(len(rpm))])
     sel = (rpm >= 2300) & (rpm <= 3000)
@@ -571,7 +577,9 @@ def paper_check() -> list[dict[str, str]]:
     rb2 = np.array([F['shaft'][i].Rb[2] for i in range(len(rpm))])
     hi = rpm >= 2000
     row('4.1.2: 2X auxiliary vectors negative above 2000 rpm',
-        f'shaft Rb(2X) >= 2000 rpm negative at {int(np.sum(rb2[hi] < 0))} of {int(hi.sum())} speeds', bool(np.all(rb2[hi] < 0)))
+        f'shaft Rb(2X) >= 2000 rpm negative at {int(np.sum(rb2[hi] < 0))} of {int(hi.sum())} speeds', bool(np.all(rb2[hi] < 0)),
+        'once the disk rubs over a forward-whirling 1X orbit, the contact force repeats twice per forward turn: the 2X follows the '
+        'forward whirl')
     return rows
 
 
@@ -698,4 +706,119 @@ def render_markdown(s: dict[str, Any], figures: list[FigureRecord], checks: list
     return '\n'.join(lines)
 
 
-__all__ = ['FigureRecord', 'Progress', 'Series', 'filtered_orbit', 'paper_check', 'render_markdown', 'series_from_trace', 'write_report']
+
+
+# --------------------------------------------------------------------------- sweep directories
+
+
+def is_sweep_dir(path: str | Path) -> bool:
+    """A ``rubmon sweep`` output directory (index.json + rpm_NNNNN.npz files)."""
+    p = Path(path)
+    return p.is_dir() and (p / 'index.json').is_file() and any(p.glob('rpm_*.npz'))
+
+
+def _mean_series(pair: str, parts: list[Series]) -> Series:
+    with np.errstate(invalid='ignore'), warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)   # unresolved orders (NaN) at low speed
+        return _mean_series_(pair, parts)
+
+
+def _mean_series_(pair: str, parts: list[Series]) -> Series:
+    """One point per steady run: vector means of the keyphasor-referenced phasors, power means of
+    the amplitudes, circular means of the angles."""
+    def cm(a: np.ndarray, period: float) -> np.ndarray:
+        k = 2 * np.pi / period
+        return (np.angle(np.nanmean(np.exp(1j * k * a), axis=0)) / k) % period
+
+    st = lambda f: np.array([f(s) for s in parts])  # noqa: E731
+    return Series(pair, st(lambda s: float(np.mean(s.t))), st(lambda s: float(np.mean(s.speed))), parts[0].order,
+                  st(lambda s: np.sqrt(np.nanmean(s.Ra ** 2, axis=0))), st(lambda s: np.nanmean(s.Rb, axis=0)),
+                  st(lambda s: np.nanmean(s.ratio, axis=0)), st(lambda s: cm(s.alpha, np.pi)), st(lambda s: cm(s.phi, 2 * np.pi)),
+                  st(lambda s: np.sqrt(np.nanmean(s.forward ** 2, axis=0))), st(lambda s: np.sqrt(np.nanmean(s.reverse ** 2, axis=0))),
+                  st(lambda s: np.nanmean(s.X, axis=0)), st(lambda s: np.nanmean(s.Y, axis=0)), st(lambda s: np.mean(s.dc)))
+
+
+def write_sweep_report(path: str | Path, out: str | Path, *, baseline=None, config=None, progress: bool = True,
+                       check_paper: bool = True) -> dict[str, Any]:
+    """Report of a ``rubmon sweep`` directory: every speed analysed, curves vs speed, a verdict table."""
+    from .analyze import run
+
+    path, out = Path(path), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    index = json.loads((path / 'index.json').read_text())
+    runs = sorted(index.get('runs', []), key=lambda r: r['rpm'])
+    bar = Progress(len(runs) + 4, f'report {path.name}') if progress else None
+    parts: dict[str, list[Series]] = {}
+    rows = []
+    wn = None
+    for r in runs:
+        a = run(path / r['file'], baseline=baseline, config=config)
+        wn = wn or a.diagnoser.geometry.first_critical_speed_rad_s
+        for p, tr in a.pipeline.trace.items():
+            sr = series_from_trace(p, tr)
+            if sr is not None:
+                parts.setdefault(p, []).append(sr)
+        sev = a.summary['severity']
+        rows.append({'rpm': r['rpm'], 'contact_fraction': r.get('contact_fraction'), 'level': sev['level'], 'label': sev['label'],
+                     'class': sev['class'], 'reasons': sev['reasons']})
+        if bar:
+            bar.step(f"{r['rpm']:.0f} rpm")
+    series = {p: _mean_series(p, v) for p, v in parts.items()}
+    figures = [fig_vs_speed(out, series, wn)]
+    if bar:
+        bar.step('vs speed')
+    figures.append(fig_bode_polar(out, series))
+    if bar:
+        bar.step('bode/polar')
+    figures.append(fig_cascade(out, series))
+    figures.append(_fig_severity_vs_speed(out, rows))
+    if bar:
+        bar.step('cascade, severity')
+    checks = paper_check() if check_paper else []
+    if bar:
+        bar.step('paper check')
+    worst = max(rows, key=lambda r: r['level'], default=None)
+    summary = {'format': 'rubmon-sweep-summary', 'input': str(path), 'speeds': rows,
+               'severity': {'level': worst['level'], 'label': worst['label'], 'class': worst['class'],
+                            'reasons': [f"at {worst['rpm']:.0f} rpm: {x}" for x in worst['reasons']]} if worst else {}}
+    lines = [f'# rubmon report: sweep {path.name}', '', f"{len(rows)} steady speeds, {rows[0]['rpm']:.0f}-{rows[-1]['rpm']:.0f} rpm"
+             + (f'; omega_n = {wn:.1f} rad/s' if wn else '') + '.', '',
+             f"**Worst: {summary['severity']['label'].upper()}** (level {summary['severity']['level']})", '',
+             '## Verdict per speed', '',
+             _md_table([[f"{r['rpm']:.0f}", f"{r['contact_fraction']:.3f}" if r['contact_fraction'] is not None else 'n/a',
+                         r['label'], r['class'], '; '.join(r['reasons'][:2])] for r in rows],
+                       ['rpm', 'simulated contact fraction', 'severity', 'class', 'reasons']), '', '## Figures', '']
+    for f in figures:
+        lines += [f'### {f.title}', '', f'![{f.title}]({f.path.name})', '']
+    if checks:
+        lines += ['## The paper check (sections 4.1.1-4.1.2, simulation)', '',
+                  _md_table([[c['claim'], c['model'], c['verdict'], c['reason'] if c['verdict'] == 'disagree' else '']
+                             for c in checks], ['the paper claims', 'our model shows', '', 'physical reason (where we disagree)']), '']
+    rep = out / 'report.md'
+    rep.write_text('\n'.join(lines))
+    (out / 'summary.json').write_text(json.dumps(summary, indent=1, allow_nan=False))
+    return {'report': rep, 'figures': figures, 'summary': summary, 'paper_check': checks}
+
+
+def _fig_severity_vs_speed(out: Path, rows: list[dict]) -> FigureRecord:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 3))
+    rpm = np.array([r['rpm'] for r in rows])
+    lvl = np.array([r['level'] for r in rows])
+    cf = np.array([np.nan if r['contact_fraction'] is None else r['contact_fraction'] for r in rows])
+    ax.step(rpm, lvl, where='mid', color='tab:red', lw=2, label='severity')
+    ax.set_yticks(range(4), LABELS)
+    ax2 = ax.twinx()
+    ax2.plot(rpm, cf, 'k.', ms=4, label='simulated contact fraction')
+    ax2.set_ylabel('contact fraction')
+    ax.set_xlabel('rpm')
+    ax.set_title('severity per speed')
+    fig.tight_layout()
+    path = out / 'severity_vs_speed.png'
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return FigureRecord('severity_vs_speed', path, 'Severity per speed', {'rpm': rpm, 'level': lvl, 'contact_fraction': cf})
+
+
+__all__ = ['FigureRecord', 'Progress', 'Series', 'filtered_orbit', 'is_sweep_dir', 'paper_check', 'render_markdown',
+           'series_from_trace', 'write_report', 'write_sweep_report']

@@ -30,6 +30,13 @@ def add_mapping_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--rpm', type=float, help='fixed speed (flagged as such) when there is no tach')
 
 
+def default_mapping_options() -> argparse.Namespace:
+    """The mapping options with their defaults (the simulator's file convention)."""
+    p = argparse.ArgumentParser(add_help=False)
+    add_mapping_options(p)
+    return p.parse_args([])
+
+
 def _column(text: str | None) -> str | int | None:
     if text is None:
         return None
