@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.deps-installed
 # and create the venv with --system-site-packages) to use the system rclpy.
 EXTRAS ?= ros-wheels,test
 
-.PHONY: test demo demo-processes install bench accuracy clean
+.PHONY: test demo demo-processes install bench accuracy samples clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -41,6 +41,10 @@ bench: install
 # The diagnosis accuracy suite (about 5 min on 2 cores): the table, and bench/results/diagnosis_accuracy.json.
 accuracy: install
 	$(BIN)/rubmon accuracy
+
+# Regenerate the committed sample bags and their documented verdicts (bags/README.md).
+samples: install
+	$(BIN)/python -m diagnosis_node.samples
 
 clean:
 	rm -rf $(VENV) build *.egg-info
