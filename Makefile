@@ -37,6 +37,8 @@ bench: install
 	$(BIN)/python bench/bench_replay.py
 	$(BIN)/python bench/bench_sim.py
 	$(BIN)/python bench/bench_fvs.py
+	$(BIN)/python bench/bench_bridge.py
+	$(BIN)/python bench/bench_analyze.py
 
 # The diagnosis accuracy suite (about 5 min on 2 cores): the table, and bench/results/diagnosis_accuracy.json.
 accuracy: install

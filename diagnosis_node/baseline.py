@@ -12,6 +12,7 @@ import copy
 import json
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -32,10 +33,19 @@ class ConfigError(ValueError):
     """A diagnosis configuration value that is missing or out of range."""
 
 
+@lru_cache(maxsize=1)
+def _shipped() -> str:
+    return resources.files('diagnosis_node').joinpath('config/diagnosis.yaml').read_text()
+
+
 def default_config() -> dict[str, Any]:
-    """The shipped ``diagnosis_node/config/diagnosis.yaml`` as a dict."""
-    text = resources.files('diagnosis_node').joinpath('config/diagnosis.yaml').read_text()
-    return yaml.safe_load(text)
+    """The shipped ``diagnosis_node/config/diagnosis.yaml`` as a dict (a fresh copy)."""
+    return copy.deepcopy(_parsed())
+
+
+@lru_cache(maxsize=1)
+def _parsed() -> dict[str, Any]:
+    return yaml.safe_load(_shipped())
 
 
 def flatten(d: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
 from rotor_common.contract import SPECTRUM_FIELDS, OrderFlags
 
@@ -46,6 +48,7 @@ INDICATOR_DOCS: Mapping[str, tuple[str, str]] = {
 #: Orders whose exceedance counts as "high-order harmonics".
 HIGH_ORDERS = (4.0, 5.0, 6.0, 7.0, 8.0)
 FRACTIONAL_ORDERS = (1.0 / 3.0, 0.5, 2.0 / 3.0)
+_KEY = {k: round(k, 6) for k in (*FRACTIONAL_ORDERS, *(float(n) for n in range(1, 9)))}
 
 
 @dataclass(frozen=True)
@@ -94,13 +97,80 @@ class Geometry:
         return np.hypot(x - cx, y - cy), float(self.clearance_m)  # type: ignore[arg-type]
 
 
+_I_ORDER, _I_RA, _I_RB, _I_ALPHA, _I_FLAGS = (SPECTRUM_FIELDS.index(n) for n in ('order', 'Ra', 'Rb', 'alpha', 'flags'))
+
+
+@njit(cache=True)
+def _sample_stats(x, y):
+    """One pass over a frame: means, AC extremes, AC sums of squares per direction, and the
+    median |second difference| over both directions (numba)."""
+    n = x.shape[0]
+    mx = 0.0
+    my = 0.0
+    for i in range(n):
+        mx += x[i]
+        my += y[i]
+    mx /= n
+    my /= n
+    xhi = -np.inf
+    xlo = np.inf
+    yhi = -np.inf
+    ylo = np.inf
+    ssx = 0.0
+    ssy = 0.0
+    for i in range(n):
+        a = x[i] - mx
+        b = y[i] - my
+        ssx += a * a
+        ssy += b * b
+        xhi = max(xhi, a)
+        xlo = min(xlo, a)
+        yhi = max(yhi, b)
+        ylo = min(ylo, b)
+    med = np.nan
+    if n >= 3:
+        d = np.empty(2 * (n - 2))
+        for i in range(n - 2):
+            d[i] = abs(x[i + 2] + x[i] - 2 * x[i + 1])
+            d[n - 2 + i] = abs(y[i + 2] + y[i] - 2 * y[i + 1])
+        med = np.median(d)
+    return mx, my, xhi, xlo, yhi, ylo, ssx, ssy, med
+
+
+@njit(cache=True)
+def _excursion_stats(x, y, cx, cy, plate, nx, ny, threshold):
+    """(samples with excursion >= threshold, largest excursion): radius about (cx, cy), or the
+    projection on the plate normal (nx, ny) when ``plate``."""
+    count = 0
+    emax = -np.inf
+    for i in range(x.shape[0]):
+        if plate:
+            e = (x[i] - cx) * nx + (y[i] - cy) * ny
+        else:
+            e = math.hypot(x[i] - cx, y[i] - cy)
+        if e >= threshold:
+            count += 1
+        emax = max(emax, e)
+    return count, emax
+
+
+@lru_cache(maxsize=64)
+def _order_info(orders: tuple[float, ...]) -> tuple[dict[float, int], int | None, tuple[int, ...]]:
+    """(order -> row, the 1X row, the rows of integer orders >= 1) for a spectrum's order column."""
+    index = {round(o, 6): i for i, o in enumerate(orders)}
+    integer = tuple(i for i, o in enumerate(orders) if o >= 1 and abs(o - round(o)) < 1e-9)
+    return index, index.get(1.0), integer
+
+
 def _col(table: np.ndarray, name: str) -> np.ndarray:
     return table[:, SPECTRUM_FIELDS.index(name)]
 
 
 def _find(order: np.ndarray, k: float) -> int | None:
-    hit = np.flatnonzero(np.abs(order - k) < 1e-6)
-    return int(hit[0]) if len(hit) else None
+    for i, o in enumerate(order.tolist()):
+        if abs(o - k) < 1e-6:
+            return i
+    return None
 
 
 def axis_amplitudes(Ra: float, Rb: float, alpha: float) -> tuple[float, float]:
@@ -132,36 +202,38 @@ def spectrum_indicators(table: np.ndarray, *, reverse_high_min: float = 0.10) ->
     dict
         Keys of :data:`INDICATOR_DOCS` that come from the spectrum.
     """
-    order, Ra, Rb = _col(table, 'order'), _col(table, 'Ra'), _col(table, 'Rb')
-    alpha, flags = _col(table, 'alpha'), _col(table, 'flags').astype(np.int64)
-    ok = (flags & int(OrderFlags.UNRESOLVED)) == 0
+    # Plain Python floats: a spectrum has ~11 rows, where numpy's per-call overhead dominates.
+    cols = np.asarray(table, dtype=float).T.tolist()
+    order, Ra, Rb, alpha = cols[_I_ORDER], cols[_I_RA], cols[_I_RB], cols[_I_ALPHA]
+    unres = int(OrderFlags.UNRESOLVED)
+    ok = [(int(f) & unres) == 0 for f in cols[_I_FLAGS]]
+    index, i1, _ = _order_info(tuple(order))
     out: dict[str, float] = {}
-    i1 = _find(order, 1.0)
-    ra1 = float(Ra[i1]) if i1 is not None and ok[i1] else math.nan
+    ra1 = Ra[i1] if i1 is not None and ok[i1] else math.nan
     out['Ra1'] = ra1
-    good1 = math.isfinite(ra1) and ra1 > 0
+    good1 = ra1 == ra1 and ra1 > 0 and ra1 != math.inf
+    nan = math.nan
 
     def rel(k: float) -> float:
-        i = _find(order, k)
+        i = index.get(_KEY.get(k, k))
         if i is None or not ok[i] or not good1:
-            return math.nan
-        return float(Ra[i] / ra1)
+            return nan
+        return Ra[i] / ra1
 
     for n in range(2, 9):
         out[f'h{n}'] = rel(float(n))
-    highs = [out[f'h{int(n)}'] for n in HIGH_ORDERS if math.isfinite(out[f'h{int(n)}'])]
-    out['high'] = math.sqrt(sum(h * h for h in highs)) if highs else math.nan
-    h56 = [v for v in (out['h5'], out['h6']) if math.isfinite(v)]
-    out['h56'] = max(h56) if h56 else math.nan
-    fr = [rel(k) for k in FRACTIONAL_ORDERS]
-    fr = [v for v in fr if math.isfinite(v)]
-    out['frac'] = max(fr) if fr else math.nan
+    highs = [v for n in HIGH_ORDERS if (v := out[f'h{int(n)}']) == v]
+    out['high'] = math.sqrt(sum(h * h for h in highs)) if highs else nan
+    h56 = [v for v in (out['h5'], out['h6']) if v == v]
+    out['h56'] = max(h56) if h56 else nan
+    fr = [v for k in FRACTIONAL_ORDERS if (v := rel(k)) == v]
+    out['frac'] = max(fr) if fr else nan
     if good1:
-        out['ratio1'] = float(Rb[i1] / ra1)
+        out['ratio1'] = Rb[i1] / ra1
         out['reverse_1x'] = 1.0 if Rb[i1] < 0 else 0.0
-        out['alpha1'] = float(alpha[i1])
+        out['alpha1'] = alpha[i1]
     else:
-        out['ratio1'] = out['reverse_1x'] = out['alpha1'] = math.nan
+        out['ratio1'] = out['reverse_1x'] = out['alpha1'] = nan
     rev = 0
     circ = 0
     for i in range(len(order)):
@@ -176,7 +248,7 @@ def spectrum_indicators(table: np.ndarray, *, reverse_high_min: float = 0.10) ->
     return out
 
 
-def waveform_indicators(x: np.ndarray, y: np.ndarray, table: np.ndarray) -> dict[str, float]:
+def waveform_indicators(x: np.ndarray, y: np.ndarray, table: np.ndarray, stats: tuple | None = None) -> dict[str, float]:
     """Time-domain indicators of one frame (x, y in the channel unit), paper section 4.2.
 
     - ``clip_x``, ``clip_y``: clipping depth per direction, ``max(0, 1 - peak/A1)`` over the
@@ -190,31 +262,32 @@ def waveform_indicators(x: np.ndarray, y: np.ndarray, table: np.ndarray) -> dict
       orders of (Ra^2 + Rb^2)/2, which equals the mean power of those components (FVS.md).
     - ``pp``, ``rms``: the largest peak-to-peak and AC r.m.s. of the two directions.
     """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    order, Ra, Rb = _col(table, 'order'), _col(table, 'Ra'), _col(table, 'Rb')
-    alpha, flags = _col(table, 'alpha'), _col(table, 'flags').astype(np.int64)
-    ok = (flags & int(OrderFlags.UNRESOLVED)) == 0
+    n = len(x)
     out: dict[str, float] = {}
-    xa, ya = x - x.mean(), y - y.mean()
-    rx, ry = float(np.sqrt(np.mean(xa * xa))), float(np.sqrt(np.mean(ya * ya)))
+    if stats is None:
+        stats = _sample_stats(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float))
+    _, _, x_hi, x_lo, y_hi, y_lo, ssx, ssy, _ = stats
+    rx, ry = math.sqrt(ssx / n), math.sqrt(ssy / n)
     out['rms'] = max(rx, ry)
-    out['pp'] = float(max(np.ptp(x), np.ptp(y)))
-    out['crest_x'] = float(np.max(np.abs(xa)) / rx) if rx > 0 else math.nan
-    out['crest_y'] = float(np.max(np.abs(ya)) / ry) if ry > 0 else math.nan
-    i1 = _find(order, 1.0)
+    out['pp'] = max(x_hi - x_lo, y_hi - y_lo)
+    out['crest_x'] = max(x_hi, -x_lo) / rx if rx > 0 else math.nan
+    out['crest_y'] = max(y_hi, -y_lo) / ry if ry > 0 else math.nan
+    cols = np.asarray(table, dtype=float).T.tolist()
+    order, Ra, Rb, alpha = cols[_I_ORDER], cols[_I_RA], cols[_I_RB], cols[_I_ALPHA]
+    unres = int(OrderFlags.UNRESOLVED)
+    ok = [(int(f) & unres) == 0 for f in cols[_I_FLAGS]]
+    _, i1, integer = _order_info(tuple(order))
     if i1 is not None and ok[i1] and Ra[i1] > 0:
-        ax, ay = axis_amplitudes(float(Ra[i1]), float(Rb[i1]), float(alpha[i1]))
+        ax, ay = axis_amplitudes(Ra[i1], Rb[i1], alpha[i1])
         clips = []
-        for s, a in ((xa, ax), (ya, ay)):
-            clips.append(max(0.0, 1 - float(s.max()) / a, 1 - float(-s.min()) / a) if a > 0 else math.nan)
+        for hi, lo, a in ((x_hi, x_lo, ax), (y_hi, y_lo, ay)):
+            clips.append(max(0.0, 1 - hi / a, 1 - (-lo) / a) if a > 0 else math.nan)
         out['clip_x'], out['clip_y'] = clips
-        finite = [c for c in clips if math.isfinite(c)]
+        finite = [c for c in clips if c == c]
         out['clip'] = max(finite) if finite else math.nan
     else:
         out['clip_x'] = out['clip_y'] = out['clip'] = math.nan
-    integer = ok & (np.abs(order - np.round(order)) < 1e-9) & (order >= 1)
-    p_sync = float(np.sum((Ra[integer] ** 2 + Rb[integer] ** 2) / 2))
+    p_sync = sum((Ra[i] ** 2 + Rb[i] ** 2) / 2 for i in integer if ok[i] and Ra[i] == Ra[i])
     p_ac = rx * rx + ry * ry
     out['irregularity'] = math.sqrt(max(0.0, 1 - p_sync / p_ac)) if p_ac > 0 else math.nan
     return out
@@ -227,10 +300,12 @@ def noise_rms(x: np.ndarray, y: np.ndarray) -> float:
     harmonic of amplitude A at f << fs contributes only A (2 pi f / fs)^2; the median absolute
     value (/0.6745) ignores the few samples an impact makes sharp.
     """
-    d = np.concatenate([np.diff(np.asarray(x, float), 2), np.diff(np.asarray(y, float), 2)])
-    if not len(d):
-        return math.nan
-    return float(np.median(np.abs(d)) / 0.6745 / math.sqrt(6))
+    stats = _sample_stats(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float))
+    return _noise_of(stats)
+
+
+def _noise_of(stats: tuple) -> float:
+    return float(stats[8] / 0.6745 / math.sqrt(6))
 
 
 def orbit_indicators(x: np.ndarray, y: np.ndarray, geometry: Geometry, min_fraction: float = 0.0,
@@ -246,10 +321,14 @@ def orbit_indicators(x: np.ndarray, y: np.ndarray, geometry: Geometry, min_fract
     """
     if not geometry.orbit_ready:
         return {'contact_duty': math.nan, 'clearance_usage': math.nan}
-    e, c = geometry.excursion(np.asarray(x, float), np.asarray(y, float))
+    cx, cy = geometry.stator_centre_m  # type: ignore[misc]
+    plate = geometry.rub_mode == 'plate'
+    c = float(geometry.plate_clearance_m if plate else geometry.clearance_m)  # type: ignore[arg-type]
     margin = noise_margin * noise if math.isfinite(noise) else 0.0
-    duty = float(np.mean(e >= c + margin))
-    return {'contact_duty': duty if duty >= min_fraction else 0.0, 'clearance_usage': float(np.max(e) / c)}
+    count, emax = _excursion_stats(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float), float(cx), float(cy),
+                                   plate, math.cos(geometry.plate_angle_rad), math.sin(geometry.plate_angle_rad), c + margin)
+    duty = count / len(x)
+    return {'contact_duty': duty if duty >= min_fraction else 0.0, 'clearance_usage': float(emax / c)}
 
 
 def frame_indicators(
@@ -267,8 +346,11 @@ def frame_indicators(
     """All indicators of one frame: spectrum, waveform (if given) and orbit (if ``orbit``)."""
     out = spectrum_indicators(table, reverse_high_min=reverse_high_min)
     if x is not None and y is not None:
-        out.update(waveform_indicators(x, y, table))
-        out['noise'] = noise = noise_rms(x, y)
+        x = np.ascontiguousarray(x, dtype=float)
+        y = np.ascontiguousarray(y, dtype=float)
+        stats = _sample_stats(x, y)
+        out.update(waveform_indicators(x, y, table, stats))
+        out['noise'] = noise = _noise_of(stats)
         floor = 0.09 * noise * math.sqrt(1024 / max(len(x), 1))
         out['snr1'] = out['Ra1'] / floor if floor > 0 and math.isfinite(out['Ra1']) else math.inf
         if orbit and geometry is not None:
@@ -278,28 +360,38 @@ def frame_indicators(
     return out
 
 
+_POWER = frozenset({'Ra1', 'high', 'h56', 'frac', 'rms', *(f'h{n}' for n in range(2, 9))})
+#: The indicators the rules and zones read (smoothed); the others are shown as the latest frame's.
+_SMOOTHED = frozenset({'Ra1', 'high', 'h56', 'frac', 'h2', 'h3', 'rms', 'pp', 'clip', 'irregularity', 'ratio1',
+                       'reverse_high', 'contact_duty', 'clearance_usage', 'snr1', 'crest_x', 'crest_y'})
+
+
 def smooth(history: Sequence[Mapping[str, float]]) -> dict[str, float]:
     """Average indicators over consecutive frames of one channel.
 
     Amplitude ratios are averaged in power (root of the mean square) so that noise does not
-    bias them; counts, signs and durations are averaged plainly; ``alpha1`` is the latest.
+    bias them; counts, signs and durations are averaged plainly; ``pp`` is the largest;
+    NaN values are left out (all NaN: the latest value).  Only the indicators the rules and
+    zones read are averaged; the others (``alpha1``, ``h4``...) are the latest frame's.
     """
     if not history:
         return {}
-    keys = history[-1].keys()
-    out: dict[str, float] = {}
-    power = {'Ra1', 'high', 'h56', 'frac', 'rms', *(f'h{n}' for n in range(2, 9))}
-    for k in keys:
-        vals = np.array([h.get(k, math.nan) for h in history], dtype=float)
-        vals = vals[np.isfinite(vals)]
-        if k == 'alpha1' or not len(vals):
-            out[k] = float(history[-1].get(k, math.nan))
-        elif k in power:
-            out[k] = float(np.sqrt(np.mean(vals * vals)))
+    last = history[-1]
+    out = dict(last)
+    if len(history) == 1:
+        return out
+    for k in _SMOOTHED:
+        if k not in last:
+            continue
+        vals = [v for h in history if (v := h.get(k, math.nan)) == v]      # v == v: not NaN
+        if not vals:
+            continue
+        if k in _POWER:
+            out[k] = math.sqrt(sum(v * v for v in vals) / len(vals))
         elif k == 'pp':
-            out[k] = float(np.max(vals))
+            out[k] = max(vals)
         else:
-            out[k] = float(np.mean(vals))
+            out[k] = sum(vals) / len(vals)
     return out
 
 

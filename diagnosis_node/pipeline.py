@@ -101,10 +101,12 @@ class FramePipeline:
             tr.speeds.append(speed)
             tr.times.append(t)
             tr.flags.append(int(header.flags))
-            tr.indicators.append(dict(a.indicators) if a is not None else {})
+            if self.max_samples_frames:
+                tr.indicators.append(dict(a.indicators) if a is not None else {})
             if len(tr.samples) < self.max_samples_frames:
                 tr.samples.append(samples.copy())
-            tr.kept['last'] = (t, speed, int(header.flags), samples.copy())
+            if self.max_samples_frames:
+                tr.kept['last'] = (t, speed, int(header.flags), samples.copy())
         return self._complete(channel, header.sample_index, t)
 
     def feed_table(self, channel: str, header: FrameHeader, table: np.ndarray) -> Verdict | None:

@@ -64,6 +64,13 @@ def make(out: Path) -> list[dict]:
                          'severity': sev, 'events': summary['events'], 'inputs_used': summary['inputs_used']})
     (out / 'samples.json').write_text(json.dumps(rows, indent=1) + '\n')
     (out / 'README.md').write_text(readme(rows))
+    from .analyze import run
+    from .report import write_report
+
+    rep = out / 'sample-runup-report'
+    if rep.exists():
+        shutil.rmtree(rep)
+    write_report(run(out / 'sample-runup'), rep, progress=False)     # the README's example report
     return rows
 
 
@@ -92,6 +99,8 @@ def readme(rows: list[dict]) -> str:
                          f"{', '.join(e['indicators'])}")
         lines.append('')
     lines.append(f'Total: {total / 1e6:.2f} MB.')
+    lines += ['', '`sample-runup-report/` is `rubmon report bags/sample-runup --out bags/sample-runup-report`',
+              '(the example report of the main README; it is not a bag, and `rubmon analyze bags/*` skips it).']
     return '\n'.join(lines) + '\n'
 
 

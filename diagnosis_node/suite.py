@@ -13,16 +13,16 @@ Labels come from the simulator's own contact statistics, never from the diagnosi
 the contact duty ``cf`` (fraction of integration steps with the disk in contact) over the
 scored window.  ``none``: cf = 0; ``mild``: 0 < cf < 0.15; ``moderate``: 0.15 <= cf < 0.40;
 ``severe``: cf >= 0.40 (the ``contact_duty`` boundaries of ``config/diagnosis.yaml``).  The
-maximum penetration (r - c)/c is recorded with each case.  A steady case is scored by the
-maximum debounced level over its frames; a run-up by comparing, frame by frame, ... no: by the
-maximum level over the run against the label of its maximum contact duty over any 1 s window.
+maximum penetration (r - c)/c is recorded with each case.  A run-up is labelled by its largest
+contact duty over any 1 s window.  Every case is scored by the maximum debounced level over
+its frames (a steady case: 8 frames after 1 s of settling; a run-up: every frame).
 
-A fixed third of the cases (seeded permutation) is **held out**: thresholds were chosen on
-the rest only, and accuracy is quoted on the held-out part.
+A fixed third of the cases (a hash of the case name) is **held out**: thresholds were chosen
+on the rest only, and accuracy is quoted on the held-out part.
 
 The baseline for "with baseline" is learned from a separate healthy sweep (clearance 1 mm,
-speeds at a quarter and three quarters of every 50 rpm band, other noise seeds): never from
-the scored cases.
+speeds at a quarter and three quarters of every 50 rpm band, other noise seeds) and a healthy
+run-up at another rate (40 s): never from the scored cases.
 """
 
 from __future__ import annotations
@@ -37,10 +37,10 @@ import numpy as np
 
 from rotor_common.contract import FrameHeader
 from rub_sim_node.model import RotorParams, SpeedProfile, stator_centre
-from rub_sim_node.simulator import Noise, Simulator, concat, sweep
+from rub_sim_node.simulator import Simulator, concat, sweep
 
 from .baseline import Baseline, load_config
-from .engine import LABELS, Diagnoser
+from .engine import Diagnoser
 from .indicators import Geometry
 from .pipeline import FramePipeline
 from fvs_node.fvs import full_vector_spectrum

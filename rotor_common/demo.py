@@ -17,7 +17,6 @@ into a subscriber, and prints the severity timeline and where the report is.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import subprocess
@@ -26,7 +25,6 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor

@@ -1,4 +1,4 @@
-"""Compile every numba kernel (simulator, FVS) into its on-disk cache (run by ``make install``).
+"""Compile every numba kernel (simulator, FVS, diagnosis) into its on-disk cache (run by ``make install``).
 
 A fresh install otherwise pays the compilation (several seconds) on the first frame of the
 first run; afterwards every process loads the kernels from the cache.
@@ -20,8 +20,14 @@ def main() -> int:
 
     block = Simulator(RotorParams(), SpeedProfile.constant(1500.0)).run(0.2)
     sweep(RotorParams(), np.array([1500.0, 1600.0]), settle_s=0.01, keep_s=0.01)
-    full_vector_spectrum(block['shaft_x'], block['shaft_y'], block.fs, 25.0)
-    print(f'numba kernels (simulator, FVS) compiled and cached in {time.perf_counter() - t0:.1f} s')
+    spec = full_vector_spectrum(block['shaft_x'], block['shaft_y'], block.fs, 25.0)
+    from diagnosis_node.indicators import Geometry, frame_indicators
+
+    frame_indicators(spec.table(), block['shaft_x'], block['shaft_y'], orbit=True,
+                     geometry=Geometry(1e-4, (0.0, 0.0)))
+    geometry_plate = Geometry(stator_centre_m=(0.0, 0.0), rub_mode='plate', plate_clearance_m=1e-4)
+    frame_indicators(spec.table(), block['shaft_x'], block['shaft_y'], orbit=True, geometry=geometry_plate)
+    print(f'numba kernels (simulator, FVS, diagnosis) compiled and cached in {time.perf_counter() - t0:.1f} s')
     return 0
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -182,10 +183,18 @@ def add_commands(sub: Any) -> None:
     w.set_defaults(func=cmd_sweep)
 
 
+@lru_cache(maxsize=32)
+def _critical_rad_s(params_json: str) -> float:
+    """First critical speed (rad/s) of a parameter set (an eigenvalue search: cached)."""
+    from .model import RotorParams, first_critical_speed_rpm
+
+    return first_critical_speed_rpm(RotorParams.from_dict(json.loads(params_json))) * 2 * math.pi / 60
+
+
 def simulator_geometry(path: Path) -> dict[str, Any]:
     """rig/config geometry keys from a ``rubmon simulate`` file's ``params`` (NPZ key or CSV
     header line); {} for any other file."""
-    from .model import ModelError, RotorParams, first_critical_speed_rpm, stator_centre
+    from .model import ModelError, RotorParams, stator_centre
 
     text = None
     try:
@@ -203,7 +212,7 @@ def simulator_geometry(path: Path) -> dict[str, Any]:
         if not text:
             return {}
         p = RotorParams.from_dict(json.loads(text))
-        wn = first_critical_speed_rpm(p) * 2 * math.pi / 60
+        wn = _critical_rad_s(p.to_json())
     except (OSError, ValueError, KeyError, TypeError, ModelError):
         return {}
     return {'clearance_m': p.clearance_m, 'stator_centre_m': list(stator_centre(p)), 'rub_mode': p.rub_mode,

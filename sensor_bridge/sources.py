@@ -168,9 +168,10 @@ def load_recording(path: str | Path, *, fs: float | None = None, delimiter: str 
     if suffix == '.npz':
         try:
             with np.load(path, allow_pickle=False) as z:
-                cols = {k: np.asarray(z[k], dtype=float) for k in z.files if z[k].ndim == 1 and z[k].dtype.kind in 'fiub'}
-                if 'fs' in z.files and z['fs'].ndim == 0:
-                    file_fs = float(z['fs'])
+                arrays = {k: z[k] for k in z.files}      # each member is read (and decompressed) once
+            cols = {k: np.asarray(a, dtype=float) for k, a in arrays.items() if a.ndim == 1 and a.dtype.kind in 'fiub'}
+            if 'fs' in arrays and arrays['fs'].ndim == 0:
+                file_fs = float(arrays['fs'])
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise SourceError(f'{path}: not a readable .npz ({type(exc).__name__}: {exc})') from None
     elif suffix in ('.csv', '.tsv', '.txt'):

@@ -4,7 +4,6 @@ file paths agree, sweeps, batches, and bad input."""
 from __future__ import annotations
 
 import json
-import math
 import re
 from pathlib import Path
 

@@ -3,7 +3,6 @@ baseline services and parameters, and the fvs_node -> diagnosis_node path."""
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import uuid

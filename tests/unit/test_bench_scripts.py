@@ -16,7 +16,7 @@ def bench_on_path(monkeypatch):
     monkeypatch.syspath_prepend(str(BENCH))
 
 
-@pytest.mark.parametrize('name', ['bench_sim', 'bench_fvs', 'bench_bridge'])
+@pytest.mark.parametrize('name', ['bench_sim', 'bench_fvs', 'bench_bridge', 'bench_analyze'])
 def test_bench_module_imports(name):
     """Each pure benchmark module imports and builds its module-level configuration (e.g. the
     bridge's rig) without rclpy; the rclpy ones are checked in tests/ros."""
