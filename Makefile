@@ -12,13 +12,13 @@ EXTRAS ?= ros-wheels,test
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
-	$(BIN)/python -m pip install -q ".[$(EXTRAS)]"
+	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 # A normal (non-editable) install of the current source, so that the ament index
 # (share/ament_index, lib/<pkg>/<exe>) is in .venv exactly as `ros2 run` expects it.
 install: $(STAMP)
-	$(BIN)/python -m pip install -q --no-deps --no-build-isolation --force-reinstall .
+	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q --no-deps --no-build-isolation --force-reinstall .
 	$(BIN)/python -m rotor_common.warmup
 
 test: install
