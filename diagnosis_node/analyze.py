@@ -140,6 +140,10 @@ def open_stream(path: str | Path, options: Any = None, plane: str | None = None)
     p = Path(path)
     if not p.exists():
         raise AnalyzeError(f'{p}: no such file or directory')
+    if p.is_file() and p.suffix.lower() in BAG_SUFFIXES and not (p.parent / 'metadata.yaml').is_file():
+        raise AnalyzeError(
+            f'{p}: a {p.suffix} storage file without its bag metadata (a rosbag2 bag is a directory '
+            f'with metadata.yaml); move it into a directory of its own and run: rubmon bag reindex DIR')
     if p.is_dir() or p.suffix.lower() in BAG_SUFFIXES:
         return open_bag_stream(p.parent if p.is_file() else p, plane)
     return open_file_stream(p, options)

@@ -275,7 +275,10 @@ class Baseline:
             raise BaselineError(f'{path}: {exc}') from None
         if not isinstance(d, dict):
             raise BaselineError(f'{path}: not a baseline')
-        return cls.from_dict(d)
+        try:
+            return cls.from_dict(d)
+        except BaselineError as exc:
+            raise BaselineError(f'{path}: {exc}') from None
 
     def copy(self) -> Baseline:
         return copy.deepcopy(self)

@@ -113,7 +113,8 @@ def test_nan_samples_are_skipped_and_counted(runs, capsys, tmp_path):
     assert s['severity']['class'] == 'rub'
 
 
-@pytest.mark.parametrize('make', ['missing', 'empty-dir', 'corrupt-bag', 'not-a-recording', 'bad-baseline'])
+@pytest.mark.parametrize('make', ['missing', 'empty-dir', 'corrupt-bag', 'lone-mcap', 'not-a-recording',
+                                  'bad-baseline'])
 def test_unreadable_input_exits_2_with_one_line(runs, tmp_path, capsys, make):
     args = []
     if make == 'missing':
@@ -126,6 +127,9 @@ def test_unreadable_input_exits_2_with_one_line(runs, tmp_path, capsys, make):
         assert rubmon(['ingest', str(runs / 'rub.npz'), '--out', str(target)]) == 0
         for p in target.glob('*.mcap'):
             p.write_bytes(p.read_bytes()[:200])
+    elif make == 'lone-mcap':
+        target = tmp_path / 'garbage.mcap'
+        target.write_bytes(b'not an mcap file')
     elif make == 'not-a-recording':
         target = tmp_path / 'x.csv'
         target.write_text('hello\nworld\n')
@@ -138,3 +142,5 @@ def test_unreadable_input_exits_2_with_one_line(runs, tmp_path, capsys, make):
     err = capsys.readouterr().err
     assert code == 2
     assert err.strip() and err.strip().count('\n') == 0 and 'Traceback' not in err
+    named = tmp_path / 'b.json' if make == 'bad-baseline' else target
+    assert str(named) in err  # the message names the file at fault
