@@ -17,12 +17,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import yaml
 
 #: Indicators a baseline keeps (per channel and band).
 BASELINE_KEYS = ('Ra1', 'high', 'h56', 'frac', 'h2', 'h3', 'ratio1', 'clip', 'irregularity', 'crest_x', 'crest_y',
                  'rms', 'pp', 'reverse_high', 'circular')
 BASELINE_VERSION = 1
+#: Each band also records the mean speed of its frames (rad/s), for :meth:`Baseline.healthy_at`.
+SPEED_KEY = 'speed_rad_s'
 
 
 class BaselineError(ValueError):
@@ -185,6 +188,7 @@ class Baseline:
             return
         band = self.bands.setdefault(channel, {}).setdefault(self.band_of(speed_rad_s), BandStats())
         band.frames += 1
+        band.stats.setdefault(SPEED_KEY, _Stat()).add(float(speed_rad_s))
         for k in BASELINE_KEYS:
             v = values.get(k, math.nan)
             if v is not None and math.isfinite(v):
@@ -214,6 +218,31 @@ class Baseline:
             return []
         k = self.band_of(speed_rad_s)
         return [b for kk in range(k - distance, k + distance + 1) if (b := bands.get(kk)) is not None and b.frames >= min_frames]
+
+    def healthy_at(self, channel: str, speed_rad_s: float, key: str, min_frames: int = 1, distance: int = 1) -> float:
+        """The healthy mean of ``key`` at this speed, interpolated linearly between the usable
+        bands within ``distance`` bands, each placed at the mean speed of its frames (the band's
+        centre for baselines saved before speeds were recorded); NaN when there is none.
+
+        1X changes steeply with speed (as omega^2 below the critical speed, faster near it), so a
+        comparison of 1X with "healthy" has to be made at the same speed, not across a band.
+        """
+        bands = self.bands.get(channel, {})
+        if not bands or not math.isfinite(speed_rad_s):
+            return math.nan
+        k0 = self.band_of(speed_rad_s)
+        pts = []
+        for k in range(k0 - distance, k0 + distance + 1):
+            b = bands.get(k)
+            if b is None or b.frames < min_frames or not math.isfinite(v := b.mean(key)):
+                continue
+            w = b.mean(SPEED_KEY)
+            pts.append((w if math.isfinite(w) else (k + 0.5) * self.band_rpm * 2 * math.pi / 60, v))
+        if not pts:
+            return math.nan
+        pts.sort()
+        ws, vs = zip(*pts)
+        return float(np.interp(speed_rad_s, ws, vs))   # constant beyond the outermost bands
 
     def coverage_rpm(self, channel: str) -> list[tuple[float, float]]:
         """Speed ranges (rpm) with baseline data, merged."""

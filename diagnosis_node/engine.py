@@ -113,8 +113,12 @@ def evaluate_channel(
     cfg: Mapping[str, Any],
     temporal: Mapping[str, float] | None = None,
     envelope: Sequence[BandStats] = (),
+    healthy_1x: float = math.nan,
 ) -> tuple[int, str, str, list[Finding]]:
     """Apply the rules to one channel's smoothed indicators.
+
+    ``healthy_1x`` is the healthy 1X (Ra) interpolated at this speed
+    (:meth:`~diagnosis_node.baseline.Baseline.healthy_at`), for the 1X-growth rule.
 
     Returns
     -------
@@ -138,7 +142,7 @@ def evaluate_channel(
         return 0, 'normal', 'unjudged (noise)', f
     if band is not None:
         mode = 'baseline'
-        level, cls = _baseline_rules(channel, ind, band, cfg, f, envelope)
+        level, cls = _baseline_rules(channel, ind, band, cfg, f, envelope, healthy_1x)
     else:
         mode = 'absolute'
         level, cls = _absolute_rules(channel, ind, omega, cfg, temporal, f)
@@ -156,7 +160,7 @@ def evaluate_channel(
 
 
 def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg: Mapping[str, Any],
-                    f: list[Finding], envelope: Sequence[BandStats] = ()) -> tuple[int, str]:
+                    f: list[Finding], envelope: Sequence[BandStats] = (), healthy_1x: float = math.nan) -> tuple[int, str]:
     b = cfg['baseline']
     env = list(envelope) or [band]
 
@@ -189,14 +193,16 @@ def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg
     if fractional:
         f.append(Finding('fractional_growth', channel, frac, t_frac, 1, 'rub', 'fractional harmonics above healthy'))
         rub += 1
-    # 1X changes steeply with speed (as omega^2 well below the critical speed), so it is compared
-    # with the lowest (for a drop) and the highest (for a rise) healthy 1X of the neighbouring bands.
+    # 1X changes steeply with speed (as omega^2 well below the critical speed).  A drop is
+    # compared with the lowest healthy 1X of the neighbouring bands (conservative: no false
+    # "limited 1X"); a rise with the healthy 1X interpolated at this very speed, because an
+    # unbalance change of 20 % is only a few per cent above the highest neighbouring band.
     ra1 = ind.get('Ra1', math.nan)
     mus = [m for bs in env if math.isfinite(m := bs.mean('Ra1')) and m > 0]
     cls = 'rub' if rub else 'normal'
     if math.isfinite(ra1) and mus:
         rel = ra1 / min(mus)
-        rise = ra1 / max(mus)
+        rise = ra1 / (healthy_1x if math.isfinite(healthy_1x) and healthy_1x > 0 else max(mus))
         if rel < 1 - b['sync_drop']:
             drop = 1 - rel
             lvl = 3 if lv['severe_sync_drop'] and drop >= lv['severe_sync_drop'] else \
@@ -206,8 +212,9 @@ def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg
             if rub:
                 grade = max(grade, lvl)
         elif rise > 1 + b['sync_rise'] and not fractional:
-            # Rub limits 1X; more 1X with harmonics but no fractional ones is unbalance or
-            # looseness (paper 4.2: looseness has no fractional harmonics).
+            # Rub limits 1X (the stator carries load); a larger orbit makes the oil film's own
+            # harmonics grow with it, so more 1X with more harmonics but no fractional ones is
+            # unbalance or looseness (paper 4.2: looseness has no fractional harmonics).
             f.append(Finding('sync_growth', channel, rise, 1 + b['sync_rise'], 1, 'other',
                              '1X above healthy and no fractional harmonics (unbalance- or looseness-like)'))
             for i, fd in enumerate(f):
@@ -454,12 +461,13 @@ class Diagnoser:
         sm.update(temporal)
         if self.learning is not None:
             self.learning.add(channel, speed_rad_s, ind)
-        band, env = None, []
+        band, env, h1 = None, [], math.nan
         if self.baseline is not None:
             b = self.cfg['baseline']
             band = self.baseline.lookup(channel, speed_rad_s, b['min_frames'], b['max_band_distance'])
             env = self.baseline.neighbourhood(channel, speed_rad_s, b['min_frames'], b['max_band_distance'])
-        level, cls, mode, findings = evaluate_channel(channel, sm, band, self.cfg, temporal, env)
+            h1 = self.baseline.healthy_at(channel, speed_rad_s, 'Ra1', b['min_frames'], b['max_band_distance'])
+        level, cls, mode, findings = evaluate_channel(channel, sm, band, self.cfg, temporal, env, h1)
         st.assessment = ChannelAssessment(channel, level, cls, mode, tuple(findings), sm, speed_rad_s, t_s)
         return st.assessment
 

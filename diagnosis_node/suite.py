@@ -7,6 +7,10 @@ Cases
 - **rub**: clearance 0.06-0.20 mm x speeds 600-3000 rpm (every 200 rpm) x friction 0.05, 0.15,
   0.30 x annular and plate rub (plate at the top, the rig's case);
 - **run-up**: 600 -> 3000 rpm in 24 s at several clearances (scored on every frame);
+- **look-alike**: the healthy machine with 25 % and 60 % more unbalance (clearance 1 mm, no
+  contact), every 200 rpm: label none.  Judged against the nominal healthy baseline, the
+  grown orbit changes 1X *and* the oil film's harmonics; it must not read as rub (and should
+  read as an "other" anomaly);
 - each at three sensor-noise levels (:data:`NOISE`).
 
 Labels come from the simulator's own contact statistics, never from the diagnosis:
@@ -54,6 +58,8 @@ NOISE = {'none': (0.0, 0.0), 'low': (0.2e-6, 0.2e-6), 'rig': (1.0e-6, 2.0e-6)}
 INPUT_SETS = {'shaft': ('shaft',), 'shaft-nogeom': ('shaft',), 'bearing': ('bearing',), 'both': ('shaft', 'bearing')}
 DUTY = (0.15, 0.40)
 HEALTHY_CLEARANCE = 1.0e-3
+#: Look-alike cases: the healthy machine with this much more unbalance (eccentricity factor), no contact.
+LOOKALIKE_UNBALANCE = (1.25, 1.6)
 WN_RAD_S = None   # first critical speed, computed once from the model
 
 
@@ -118,6 +124,11 @@ def build_cases(quick: bool = False, keep_s: float = 1.6) -> list[Case]:
     for r in healthy_rpm:
         p = base.replace(clearance_m=HEALTHY_CLEARANCE, plate_clearance_m=HEALTHY_CLEARANCE)
         steady.append((f'healthy-{r:.0f}', 'healthy', p, r))
+    for factor in (LOOKALIKE_UNBALANCE[-1:] if quick else LOOKALIKE_UNBALANCE):
+        for r in np.arange(600, 3001, 600 if quick else 200, dtype=float):
+            p = base.replace(clearance_m=HEALTHY_CLEARANCE, plate_clearance_m=HEALTHY_CLEARANCE,
+                             eccentricity_m=base.eccentricity_m * factor)
+            steady.append((f'lookalike-unbalance{factor:.2f}-{r:.0f}', 'lookalike', p, r))
     clear = (0.08e-3, 0.12e-3, 0.16e-3) if quick else (0.06e-3, 0.08e-3, 0.10e-3, 0.12e-3, 0.14e-3, 0.16e-3, 0.20e-3)
     rpms = np.arange(1200 if quick else 600, 3001, 600 if quick else 200, dtype=float)
     frictions = (0.15,) if quick else (0.05, 0.15, 0.30)
@@ -134,7 +145,7 @@ def build_cases(quick: bool = False, keep_s: float = 1.6) -> list[Case]:
     for i, (cid, kind, p, r) in enumerate(steady):
         sig = {k: res.signals[k][i] for k in ('shaft_x', 'shaft_y', 'bearing_x', 'bearing_y')}
         cf = float(res.contact_fraction[i])
-        if kind == 'healthy' and cf != 0:
+        if kind in ('healthy', 'lookalike') and cf != 0:
             raise RuntimeError(f'{cid}: healthy case touches the stator (cf={cf})')
         for lvl in NOISE:
             case_id = f'{cid}-{lvl}'
@@ -234,6 +245,12 @@ def _judge(d: Diagnoser, frames: list[tuple[float, float, dict]], channels: Sequ
 def score_case(case: Case, cfg: dict[str, Any], input_set: str, baseline: Baseline | None,
                frames: list | None = None) -> int:
     """Maximum debounced level over the case's frames (the FramePipeline path, or precomputed frames)."""
+    return _score(case, cfg, input_set, baseline, frames)[0]
+
+
+def _score(case: Case, cfg: dict[str, Any], input_set: str, baseline: Baseline | None,
+           frames: list | None = None) -> tuple[int, bool]:
+    """(maximum debounced level, whether an 'other' anomaly episode was raised)."""
     channels = INPUT_SETS[input_set]
     geom = _geometry(case.params, critical_speed(), with_clearance=input_set != 'shaft-nogeom')
     d = Diagnoser(cfg, geom, baseline)
@@ -244,8 +261,10 @@ def score_case(case: Case, cfg: dict[str, Any], input_set: str, baseline: Baseli
             for ch in channels:
                 _, x, y = per[ch]
                 pipe.feed(ch, h, np.column_stack([x, y]))
-        return pipe.max_level()
-    return max(_judge(d, frames, channels), default=0)
+        level = pipe.max_level()
+    else:
+        level = max(_judge(d, frames, channels), default=0)
+    return level, any(e.cls == 'other' for e in d.episodes)
 
 
 def _score_all(args: tuple[Case, dict[str, Any], dict[str, Baseline]]) -> list[dict[str, Any]]:
@@ -254,11 +273,12 @@ def _score_all(args: tuple[Case, dict[str, Any], dict[str, Baseline]]) -> list[d
     rows = []
     for s in INPUT_SETS:
         for with_bl in (False, True):
-            pred = score_case(case, cfg, s, baselines[case.noise] if with_bl else None, frames)
+            pred, other = _score(case, cfg, s, baselines[case.noise] if with_bl else None, frames)
             rows.append({'id': case.id, 'kind': case.kind, 'rpm': case.rpm, 'noise': case.noise,
                          'clearance_mm': case.params.clearance_m * 1e3, 'friction': case.params.friction,
                          'rub_mode': case.params.rub_mode, 'cf': round(case.cf, 5), 'penetration': round(case.penetration, 4),
-                         'label': case.label, 'held_out': case.held_out, 'inputs': s, 'baseline': with_bl, 'pred': pred})
+                         'label': case.label, 'held_out': case.held_out, 'inputs': s, 'baseline': with_bl, 'pred': pred,
+                         'other': other})
     return rows
 
 
@@ -286,6 +306,16 @@ def metrics(rows: list[dict[str, Any]]) -> dict[str, Any]:
         'false_alarm_speeds_rpm': sorted({r['rpm'] for r in fa}),
         'missed_rubs': sum(1 for t, p in pairs if t > 0 and p == 0),
     }
+
+
+def lookalike_metrics(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rub false alarms and 'other' verdicts on the look-alike cases (more unbalance, no contact)."""
+    fa = [r for r in rows if r['pred'] > 0]
+    return {'cases': len(rows), 'rub_false_alarms': len(fa),
+            'rub_false_alarm_rate': len(fa) / len(rows) if rows else math.nan,
+            'false_alarm_speeds_rpm': sorted({r['rpm'] for r in fa}),
+            'said_other': sum(1 for r in rows if r['other']),
+            'said_other_rate': sum(1 for r in rows if r['other']) / len(rows) if rows else math.nan}
 
 
 def run_suite(quick: bool = False, config: dict[str, Any] | None = None, progress: bool = False,
@@ -321,6 +351,7 @@ def run_suite(quick: bool = False, config: dict[str, Any] | None = None, progres
                 'tuning': metrics([r for r in sel if not r['held_out']]),
                 'by_noise_held_out': {lvl: metrics([r for r in sel if r['held_out'] and r['noise'] == lvl]) for lvl in NOISE},
                 'all_healthy_false_alarms': metrics([r for r in sel if r['label'] == 0 and r['kind'] == 'healthy']),
+                'lookalikes': lookalike_metrics([r for r in sel if r['kind'] == 'lookalike']),
             }
     result['rows'] = rows
     return result
@@ -328,13 +359,16 @@ def run_suite(quick: bool = False, config: dict[str, Any] | None = None, progres
 
 def table(result: dict[str, Any]) -> str:
     """The human table: per input set and baseline mode, held-out accuracy and false alarms."""
-    lines = [f'{"inputs":13} {"baseline":11} {"held-out acc":>12} {"off>1":>6} {"missed":>6} {"FA healthy (all)":>17}  confusion (rows truth none..severe, cols predicted)']
+    lines = [f'{"inputs":13} {"baseline":11} {"held-out acc":>12} {"off>1":>6} {"missed":>6} {"FA healthy (all)":>17} '
+             f'{"FA look-alike":>13} {"said other":>10}  confusion (rows truth none..severe, cols predicted)']
     for key, m in result['by_inputs'].items():
         s, b = key.split('|')
         h = m['held_out']
         fa = m['all_healthy_false_alarms']
+        la = m['lookalikes']
         lines.append(f'{s:13} {b:11} {h["accuracy"] * 100:11.1f}% {h["off_by_more_than_one"]:6d} {h["missed_rubs"]:6d} '
-                     f'{fa["false_alarms"]:>7d}/{fa["healthy_cases"]:<4d} ({fa["false_alarm_rate"] * 100:4.1f}%)  {h["confusion"]}')
+                     f'{fa["false_alarms"]:>7d}/{fa["healthy_cases"]:<4d} ({fa["false_alarm_rate"] * 100:4.1f}%) '
+                     f'{la["rub_false_alarms"]:>7d}/{la["cases"]:<5d} {la["said_other"]:>6d}/{la["cases"]:<3d}  {h["confusion"]}')
     return '\n'.join(lines)
 
 

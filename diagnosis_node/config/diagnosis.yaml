@@ -52,7 +52,11 @@ baseline:
   min_excess: {shaft: 0.01, bearing: 0.08}
   fractional_min: 0.03     # a new fractional component must reach 3 % of 1X
   sync_drop: 0.10          # 1X amplitude below (1 - this) x healthy: the stator carries load (rub-like only with other evidence)
-  sync_rise: 0.30          # 1X above (1 + this) x healthy with no fractional growth: "other" (unbalance/looseness-like)
+  # 1X above (1 + this) x the healthy 1X at this speed, with no fractional growth: "other"
+  # (unbalance/looseness-like; the oil film's harmonics grow with the orbit).  Rub limits 1X:
+  # on the suite's tuning part no rubbing case had 1X more than 3.4 % (shaft) or 8.3 % (housing)
+  # above healthy, while 25 % more unbalance raises 1X by 14-25 % (the oil film stiffens).
+  sync_rise: 0.12
   # Level from the spectra (when the orbit rule cannot grade it): the stator limits 1X more the
   # longer it is in contact, and impacts add harmonics.  Chosen on the suite's tuning part only
   # (grid search for accuracy, zero false alarms); 0 switches a criterion off.

@@ -132,6 +132,28 @@ def test_baseline_statistics_and_file_round_trip(tmp_path):
         Baseline.load(tmp_path / 'x.json')
 
 
+def test_healthy_value_is_interpolated_at_the_speed_of_the_frames():
+    """A healthy 1X that grows as omega^2 is learned at speeds clustered near 1810 and 1890 rpm:
+    `healthy_at` interpolates between the bands' mean speeds (not their centres), is exact on
+    a straight line, constant beyond the outermost band, NaN without data; an old baseline file
+    without recorded speeds falls back to the band centres."""
+    rad = 2 * math.pi / 60
+    bl = Baseline(50.0)
+    for rpm in (1808, 1810, 1812, 1888, 1890, 1892):
+        bl.add('shaft', rpm * rad, {'Ra1': 1e-4 * rpm / 1800})        # linear in speed
+    for rpm in (1810, 1850, 1889.9):
+        assert bl.healthy_at('shaft', rpm * rad, 'Ra1') == pytest.approx(1e-4 * rpm / 1800, rel=1e-9)
+    assert bl.healthy_at('shaft', 1950 * rad, 'Ra1', distance=2) == pytest.approx(1e-4 * 1890 / 1800, rel=1e-9)
+    assert math.isnan(bl.healthy_at('bearing', 1850 * rad, 'Ra1'))
+    assert math.isnan(bl.healthy_at('shaft', 2500 * rad, 'Ra1'))
+    d = bl.to_dict()
+    for band in d['channels']['shaft'].values():
+        del band['stats']['speed_rad_s']
+    old = Baseline.from_dict(d)      # centres 1825 and 1875 rpm
+    assert old.healthy_at('shaft', 1850 * rad, 'Ra1') == pytest.approx(1e-4 * 1850 / 1800, rel=1e-9)
+    assert old.healthy_at('shaft', 1825 * rad, 'Ra1') == pytest.approx(1e-4 * 1810 / 1800, rel=1e-9)
+
+
 def test_config_defaults_overrides_and_errors(tmp_path):
     cfg = load_config()
     assert cfg['debounce']['raise_frames'] == 3 and cfg['absolute']['high_5x6x'] == 0.30
@@ -216,6 +238,24 @@ def test_look_alikes_are_other_not_rub():
         assert v[-1].reasons and d.episodes and d.episodes[0].cls == 'other'
 
 
+def test_a_grown_orbit_with_grown_harmonics_is_other_not_rub():
+    """More unbalance makes the orbit larger and, through the oil film's nonlinearity, its
+    harmonics too: 1X +25 % with 4X-6X grown (no fractional) is an 'other' anomaly, rub level 0.
+    The same harmonic growth with 1X held at or below healthy (the stator carries load) is rub."""
+    bl = learned()
+    grown = [(1, 62.5e-6, 25e-6, 0.3, 0.0)] + HEALTHY[1:] + [(4, 3e-6, 1e-6, 0.0, 0.0), (5, 2e-6, 0.5e-6, 0.0, 0.0)]
+    limited = [(1, 48e-6, 19e-6, 0.3, 0.0)] + grown[1:]
+    verdicts = {}
+    for name, sig in (('grown', grown), ('limited', limited)):
+        d = Diagnoser(geometry=Geometry(first_critical_speed_rad_s=WN), baseline=bl)
+        verdicts[name] = run(d, lambda k, s=sig: frame(s, noise=0.2e-6, seed=k))[-1]
+    g, lim = verdicts['grown'], verdicts['limited']
+    assert g.level == 0 and g.cls == 'other'
+    assert {f.rule for f in g.findings if f.kind == 'other'} >= {'harmonic_growth', 'sync_growth'}
+    assert lim.level >= 1 and lim.cls == 'rub'
+    assert any(f.rule == 'harmonic_growth' and f.kind == 'rub' for f in lim.findings)
+
+
 def test_absolute_rules_need_corroboration_and_say_so():
     """Without a baseline, one paper rule alone (5X/6X > 30 % of 1X) is reported but not a verdict;
     fractional with high-order harmonics (paper 4.2) is."""
@@ -274,6 +314,13 @@ def test_accuracy_suite_command_writes_consistent_results(tmp_path, capsys):
         for part in ('held_out', 'tuning'):
             assert sum(map(sum, m[part]['confusion'])) == m[part]['cases']
     assert all(row['label'] == label_of(row['cf']) for row in r['rows'])
-    assert {row['kind'] for row in r['rows']} == {'healthy', 'rub'}
+    assert {row['kind'] for row in r['rows']} == {'healthy', 'rub', 'lookalike'}
     assert r['by_inputs']['shaft|no-baseline']['all_healthy_false_alarms']['false_alarms'] == 0
+    for key, m in r['by_inputs'].items():
+        s, b = key.split('|')
+        rows = [row for row in r['rows'] if row['kind'] == 'lookalike' and row['inputs'] == s
+                and row['baseline'] == (b == 'baseline')]
+        assert rows and all(row['label'] == 0 for row in rows)      # more unbalance, no contact
+        assert m['lookalikes']['cases'] == len(rows)
+        assert m['lookalikes']['rub_false_alarms'] == sum(row['pred'] > 0 for row in rows)
     assert 'held-out acc' in capsys.readouterr().out
