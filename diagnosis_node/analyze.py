@@ -254,9 +254,16 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
         if not tr.spectra:
             continue
         sp = np.array(tr.speeds)
-        steady = [s for s, w in zip(tr.spectra, sp) if abs(w - np.median(sp)) <= 0.01 * np.median(sp)] or tr.spectra
+        steady = [s for s, w in zip(tr.spectra, sp) if abs(w - np.median(sp)) <= 0.01 * np.median(sp)]
+        rpm = sp * 60 / (2 * math.pi)
+        if len(steady) >= max(3, len(sp) // 4):
+            over = f'steady frames (within 1 % of the median speed, {np.median(rpm):.0f} rpm)'
+        else:
+            steady = tr.spectra
+            over = f'all frames (the speed varies: {rpm.min():.0f}-{rpm.max():.0f} rpm; no steady part)'
         fvs[ch] = average_spectrum(steady)
         fvs[ch]['unit'] = 'm' if ch == 'shaft' else 'm/s'
+        fvs[ch]['averaged_over'] = over
     peak = max(verdicts, key=lambda v: (v.level, v.cls == 'other'), default=None)
     if peak is None:
         severity = {'level': 0, 'label': 'none', 'class': 'normal', 'reasons': ['no frame could be judged']}
@@ -275,19 +282,36 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
         severity['reasons'].append('no baseline: absolute rules only')
     zone = {}
     for ch in used:
-        st = d.channels.get(ch)
-        if st is None or not st.history:
+        # The worst (smoothed) frame of the recording, where and when it was, and the last zone:
+        # a run-up's zone is its peak, and a bad last frame does not hide it.
+        tr = pipe.trace[ch]
+        judged = [(t, w, z) for t, w, ind in zip(tr.times, tr.speeds, tr.zone_values)
+                  if ind and (z := zones(ch, ind, d.cfg, d.geometry)) is not None and math.isfinite(z.value)]
+        if not judged:
+            st = d.channels.get(ch)
+            if st is None or not st.history:
+                continue
+            from .indicators import smooth
+            z = zones(ch, smooth(list(st.history)), d.cfg, d.geometry)
+            zone[ch] = {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits)}
             continue
-        from .indicators import smooth
-        z = zones(ch, smooth(list(st.history)), d.cfg, d.geometry)
-        zone[ch] = {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits)}
+        t, w, z = max(judged, key=lambda j: j[2].value)
+        zone[ch] = {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits),
+                    'at_t_s': round(t, 4), 'at_rpm': round(w * 60 / (2 * math.pi), 1), 'last_zone': judged[-1][2].zone}
+    if not len(speeds):
+        frame_speeds = np.array([w for tr in pipe.trace.values() for w in tr.speeds if math.isfinite(w)])
+        if len(frame_speeds) and np.all(frame_speeds < d.cfg['min_speed_rad_s']):
+            severity['reasons'].append(f"every frame is below min_speed_rad_s ({d.cfg['min_speed_rad_s']:g} rad/s, "
+                                       f"{d.cfg['min_speed_rad_s'] * 60 / (2 * math.pi):.0f} rpm): slow roll is not judged")
+        speeds = frame_speeds
+        med = float(np.median(speeds)) if len(speeds) else math.nan
     wn = d.geometry.first_critical_speed_rad_s
     return {
         'format': 'rubmon-summary', 'version': 1, 'input': str(path), 'input_kind': stream.kind,
         'inputs_used': used, 'inputs_missing': [c for c in ('shaft', 'bearing') if c not in used],
         'frames': {ch: tr.frames for ch, tr in pipe.trace.items()},
         'skipped': {ch: tr.problems for ch, tr in pipe.trace.items() if tr.problems},
-        'speed': {'median_rpm': med * 60 / (2 * math.pi), 'min_rpm': float(speeds.min()) * 60 / (2 * math.pi) if len(speeds) else None,
+        'speed': {'median_rpm': med * 60 / (2 * math.pi) if math.isfinite(med) else None, 'min_rpm': float(speeds.min()) * 60 / (2 * math.pi) if len(speeds) else None,
                   'max_rpm': float(speeds.max()) * 60 / (2 * math.pi) if len(speeds) else None,
                   'first_critical_speed_rad_s': wn, 'omega_ratio_median': med / wn if wn else None},
         'geometry': {'clearance_m': d.geometry.clearance_m, 'stator_centre_m': d.geometry.stator_centre_m,
@@ -311,14 +335,17 @@ def human(summary: dict[str, Any]) -> str:
              f"  inputs: {', '.join(summary['inputs_used']) or 'none'}"
              + (f" (missing: {', '.join(summary['inputs_missing'])})" if summary['inputs_missing'] else '')
              + f"; baseline: {'yes' if summary['baseline']['used'] else 'no (absolute rules)'}"
-             + f"; speed {sp['median_rpm']:.0f} rpm" + (f" (Omega {sp['omega_ratio_median']:.2f})" if sp.get('omega_ratio_median') else '')]
+             + (f"; speed {sp['median_rpm']:.0f} rpm" if sp.get('median_rpm') is not None else '; speed unknown (no frame judged)')
+             + (f" (Omega {sp['omega_ratio_median']:.2f})" if sp.get('omega_ratio_median') else '')]
     for r in s['reasons'][:6]:
         lines.append(f'  - {r}')
     for e in summary['events'][:5]:
         lines.append(f"  episode {e['onset_s']:.1f}-{(e['end_s'] if e['end_s'] is not None else e['onset_s'] + e['duration_s']):.1f} s: "
                      f"{e['class']} peak {e['peak_label']} ({', '.join(list(e['indicators'])[:4])})")
     for ch, z in summary['zones'].items():
-        lines.append(f"  {ch} vibration zone {z['zone']}: {z['quantity']} {z['value']:.3g} {z['unit']}")
+        value = f"{z['value']:.3g} {z['unit']}" if z['value'] is not None else 'not measured (no waveform)'
+        where = f" (worst at {z['at_t_s']:.1f} s, {z['at_rpm']:.0f} rpm; last: {z['last_zone']})" if 'at_t_s' in z else ''
+        lines.append(f"  {ch} vibration zone {z['zone'] or '-'}: {z['quantity']} {value}{where}")
     return '\n'.join(lines)
 
 

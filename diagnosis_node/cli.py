@@ -16,10 +16,31 @@ def _name(path: str) -> str:
     return Path(path.rstrip('/')).stem or 'input'
 
 
-def _out_dir(a: argparse.Namespace, path: str, many: bool) -> Path:
+def _names(paths: list[str]) -> dict[str, str]:
+    """One output folder name per input, unique: the stem (``run``), else the file name
+    (``run.npz``, ``run.csv``), else the parent folder too (``a_run.npz``), else numbered."""
+    out: dict[str, str] = {}
+    for p in paths:
+        q = Path(p.rstrip('/'))
+        for name in (_name(p), q.name, f'{q.parent.name}_{q.name}'):
+            if sum(1 for r in paths if _candidate(r, name)) == 1:
+                break
+        else:
+            name = f'{q.name}-{paths.index(p) + 1}'
+        out[p] = name
+    return out
+
+
+def _candidate(path: str, name: str) -> bool:
+    q = Path(path.rstrip('/'))
+    return name in (_name(path), q.name, f'{q.parent.name}_{q.name}')
+
+
+def _out_dir(a: argparse.Namespace, path: str, sub: str | None) -> Path:
+    """``--out`` itself for one input; ``--out/SUB`` for one of many; ``analysis/NAME`` by default."""
     if a.out:
-        return Path(a.out) / _name(path) if many else Path(a.out)
-    return Path('analysis') / _name(path)
+        return Path(a.out) / sub if sub else Path(a.out)
+    return Path('analysis') / (sub or _name(path))
 
 
 def _select(inputs: list[str], allow_sweeps: bool) -> list[str]:
@@ -51,14 +72,18 @@ def _parallel(func, jobs: list, workers: int) -> list:
 
 
 def _analyze_job(job: tuple) -> tuple[str, dict | None, str]:
-    path, a, baseline, cfg, many = job
+    path, a, baseline, cfg, sub = job
     from .analyze import analyze, human
 
     try:
         summary, d = analyze(path, baseline=baseline, config=cfg, options=a, plane=a.plane, learn=bool(a.learn_baseline))
     except (ValueError, OSError, BagError) as exc:
         return path, None, str(exc)
-    out = _out_dir(a, path, many)
+    except Exception as exc:   # one input must not stop a batch: report it, go on with the others
+        if sub is None:
+            raise
+        return path, None, f'internal error: {type(exc).__name__}: {exc}'
+    out = _out_dir(a, path, sub)
     out.mkdir(parents=True, exist_ok=True)
     (out / 'summary.json').write_text(json.dumps(summary, indent=1, allow_nan=False))
     if a.learn_baseline:
@@ -80,7 +105,7 @@ def _table(results: list[tuple[str, dict | None, str]]) -> str:
         sev = s.get('severity', {})
         sp = s.get('speed', {})
         rows.append((path, f"{sev.get('label', '?')} ({sev.get('level', '?')})", sev.get('class', '?'),
-                     ','.join(s.get('inputs_used', [])) or '-', f"{sp.get('median_rpm') or 0:.0f}" if sp else '-',
+                     ','.join(s.get('inputs_used', [])) or '-', f"{sp['median_rpm']:.0f}" if sp and sp.get('median_rpm') is not None else '-',
                      'yes' if s.get('baseline', {}).get('used') else 'no', str(len(s.get('events', [])))))
     w = [max(len(str(r[i])) for r in rows) for i in range(len(rows[0]))]
     return '\n'.join('  '.join(str(c).ljust(w[i]) for i, c in enumerate(r)).rstrip() for r in rows)
@@ -95,12 +120,13 @@ def cmd_analyze(a: argparse.Namespace, _ros: list[str]) -> int:
     if len(inputs) > 1 and a.learn_baseline:
         raise ValueError('--learn-baseline takes one input')
     if len(inputs) == 1 and len(a.input) == 1:
-        path, summary, text = _analyze_job((inputs[0], a, baseline, cfg, False))
+        path, summary, text = _analyze_job((inputs[0], a, baseline, cfg, None))
         if summary is None:
             raise ValueError(text if text.startswith(str(path)) else f'{path}: {text}')
         print(json.dumps(summary, indent=1, allow_nan=False) if a.json else text)
         return 0
-    results = _parallel(_analyze_job, [(p, a, baseline, cfg, True) for p in inputs], a.workers)
+    names = _names(inputs)
+    results = _parallel(_analyze_job, [(p, a, baseline, cfg, names[p]) for p in inputs], a.workers)
     if a.json:
         print(json.dumps([s if s is not None else {'input': p, 'error': e} for p, s, e in results], indent=1, allow_nan=False))
     else:
@@ -113,11 +139,12 @@ def cmd_analyze(a: argparse.Namespace, _ros: list[str]) -> int:
 
 
 def _report_job(job: tuple) -> tuple[str, dict | None, str]:
-    path, a, baseline, cfg, many = job
+    path, a, baseline, cfg, sub = job
     from .analyze import run
     from .report import is_sweep_dir, write_report, write_sweep_report
 
-    out = Path(a.out) / _name(path) if many else Path(a.out)
+    many = sub is not None
+    out = Path(a.out) / sub if many else Path(a.out)
     try:
         if is_sweep_dir(path):
             res = write_sweep_report(path, out, baseline=baseline, config=cfg, progress=not a.quiet and not many,
@@ -127,6 +154,10 @@ def _report_job(job: tuple) -> tuple[str, dict | None, str]:
             res = write_report(analysis, out, progress=not a.quiet and not many, check_paper=not a.no_paper_check)
     except (ValueError, OSError, BagError) as exc:
         return path, None, str(exc)
+    except Exception as exc:   # one input must not stop a batch
+        if not many:
+            raise
+        return path, None, f'internal error: {type(exc).__name__}: {exc}'
     s = res['summary']
     sev = s['severity']
     return path, s, f"{path}: {sev['label'].upper()} (level {sev['level']}, class {sev['class']}); " \
@@ -140,12 +171,13 @@ def cmd_report(a: argparse.Namespace, _ros: list[str]) -> int:
     baseline = Baseline.load(a.baseline) if a.baseline else None
     inputs = _select(list(a.input), allow_sweeps=True)
     if len(inputs) == 1 and len(a.input) == 1:
-        path, s, text = _report_job((inputs[0], a, baseline, cfg, False))
+        path, s, text = _report_job((inputs[0], a, baseline, cfg, None))
         if s is None:
             raise ValueError(text if text.startswith(str(path)) else f'{path}: {text}')
         print(text)
         return 0
-    results = _parallel(_report_job, [(p, a, baseline, cfg, True) for p in inputs], a.workers)
+    names = _names(inputs)
+    results = _parallel(_report_job, [(p, a, baseline, cfg, names[p]) for p in inputs], a.workers)
     print(_table([(p, s if s is None or 'inputs_used' in s else {**s, 'inputs_used': []}, e) for p, s, e in results]))
     for p, s, e in results:
         print(f'  {e}' if s is not None else f'rubmon report: {e if e.startswith(p) else f"{p}: {e}"}',

@@ -558,6 +558,18 @@ class Diagnoser:
             st.assessment = None
             st.history.clear()
 
+    def interrupt(self) -> None:
+        """Every input stopped: the open episode ends at its last alarmed frame, and the debounce
+        and smoothing state is dropped, so that a level is earned again from fresh frames
+        (a verdict from before the gap is never carried over as if it were current)."""
+        if self._open is not None:
+            self._open.end_s = self._open.last_s
+            self._open = None
+        self.debouncer.reset()
+        self.other_debouncer.reset()
+        for ch in list(self.channels):
+            self.forget(ch)
+
 
 __all__ = ['CHANNELS', 'CLASSES', 'ChannelAssessment', 'Debouncer', 'Diagnoser', 'Episode', 'Finding', 'LABELS', 'Verdict',
            'ZoneReport', 'ZONES', 'evaluate_channel', 'zone_of', 'zones']

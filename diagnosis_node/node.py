@@ -40,7 +40,7 @@ from rotor_common.ros import declare, diag_level, qos_profile, run_node
 from .baseline import Baseline, BaselineError, ConfigError, default_config, flatten, load_config
 from .engine import LABELS, Diagnoser, Verdict, zones
 from .indicators import Geometry, smooth
-from .pipeline import FramePipeline
+from .pipeline import FramePipeline, frame_problem
 
 CHANNEL_TOPICS = {'shaft': (C.SHAFT_DISPLACEMENT, C.FVS_SHAFT), 'bearing': (C.BEARING_VELOCITY, C.FVS_BEARING)}
 #: Indicators shown as KeyValues in the rub status (per channel).
@@ -49,9 +49,38 @@ SHOWN = ('Ra1', 'h2', 'h3', 'high', 'h56', 'frac', 'ratio1', 'clip', 'irregulari
 ZONE_LEVEL = {'A': 0, 'B': 0, 'C': 1, 'D': 2, '': 3}
 
 
+def _coerce(key: str, default: Any, value: Any) -> Any:
+    """A diagnosis.yaml parameter value in the type of its default (int -> float allowed).
+
+    Raises
+    ------
+    ValueError
+        One line naming the parameter and the expected type.
+    """
+    def one(d: Any, v: Any) -> Any:
+        if isinstance(d, bool):
+            if isinstance(v, bool):
+                return v
+        elif isinstance(d, (int, float)):
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                return float(v) if isinstance(d, float) else v
+        elif isinstance(d, str) and isinstance(v, str):
+            return v
+        raise ValueError(f'parameter {key}: expected {type(d).__name__}{" list" if isinstance(default, list) else ""}, '
+                         f'got {v!r}')
+
+    if isinstance(default, list):
+        seq = list(v for v in value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
+        if seq is None:
+            raise ValueError(f'parameter {key}: expected a list of numbers, got {value!r}')
+        return [one(1.0, v) for v in seq]
+    return one(default, value)
+
+
 class _Input:
     def __init__(self) -> None:
-        self.last: float | None = None        # monotonic time of the last frame or spectrum
+        self.last: float | None = None        # monotonic time of the last judged input (spectrum, or frame if internal)
+        self.last_frame: float | None = None  # monotonic time of the last frame
         self.frames: OrderedDict[int, C.Frame] = OrderedDict()
         self.tracker = C.SequenceTracker()
         self.received = 0
@@ -75,12 +104,17 @@ class DiagnosisNode(Node):
         self.period = declare(self, 'diagnostics_period', 1.0, 'Seconds between /diagnostics messages', low=0.1, high=60.0, read_only=True)
         self.hardware_id = declare(self, 'hardware_id', 'rotor', 'hardware_id of the statuses (the machine)')
         self._overrides: dict[str, Any] = {}
-        for key, value in flatten(default_config()).items():
+        self._defaults = flatten(default_config())
+        for key, value in self._defaults.items():
             if isinstance(value, list):
                 value = [float(x) for x in value]   # a ROS array has one element type
-            v = self.declare_parameter(key, value, ParameterDescriptor(description=f'diagnosis.yaml: {key}')).value
+            # Dynamic typing: `-p baseline.sigma:=5` (an integer) is as good as 5.0; a wrong type
+            # is refused with a one-line message by _coerce, not by an rclpy exception.
+            v = self.declare_parameter(key, value, ParameterDescriptor(description=f'diagnosis.yaml: {key}',
+                                                                       dynamic_typing=True)).value
+            v = _coerce(key, value, v)
             if v != value:
-                self._overrides[key] = list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v
+                self._overrides[key] = v
         try:
             self.cfg = load_config(self.config_file or None, self._overrides)
         except ConfigError as exc:
@@ -146,9 +180,11 @@ class DiagnosisNode(Node):
                 if p.value not in ('topic', 'internal'):
                     return SetParametersResult(successful=False, reason='fvs_source must be topic or internal')
                 self.fvs_source = p.value
-            elif p.name in flatten(self.cfg):
-                v = p.value
-                overrides[p.name] = list(v) if hasattr(v, 'tolist') or isinstance(v, (list, tuple)) else v
+            elif p.name in self._defaults:
+                try:
+                    overrides[p.name] = _coerce(p.name, self._defaults[p.name], p.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
         if overrides != self._overrides or config_file != self.config_file:
             try:
                 cfg = load_config(config_file or None, overrides)
@@ -212,11 +248,13 @@ class DiagnosisNode(Node):
 
     def on_rig_config(self, msg: String) -> None:
         try:
-            self.rig = C.decode_rig_config(msg.data)
-        except C.ContractError as exc:
+            rig = C.decode_rig_config(msg.data)
+            geometry = Geometry.from_rig_config(rig)
+        except (C.ContractError, ValueError, TypeError) as exc:
             self.get_logger().warning(f'rig/config ignored: {exc}')
             return
-        self._rebuild()
+        self.rig = rig
+        self.d.set_geometry(geometry)
 
     def on_speed(self, msg: Float64) -> None:
         if math.isfinite(msg.data) and msg.data > 0:
@@ -230,17 +268,17 @@ class DiagnosisNode(Node):
 
     def on_frame(self, ch: str, msg: Any) -> None:
         inp = self.inputs[ch]
-        inp.last = time.monotonic()
+        inp.last_frame = time.monotonic()
+        if self.fvs_source == 'internal':
+            inp.last = inp.last_frame      # frames are the input; with 'topic', spectra are
         try:
             frame = C.decode_frame(msg)
         except C.ContractError as exc:
             self._error(ch, f'bad frame: {exc}')
             return
-        if frame.samples.shape[1] != 2:
-            self._error(ch, f'expected 2 channels (x, y), got {frame.samples.shape[1]}')
-            return
-        if not np.all(np.isfinite(frame.samples)):
-            self._error(ch, 'NaN or inf samples: frame not judged')
+        problem = frame_problem(frame.samples)
+        if problem is not None:
+            self._error(ch, f'{problem}: frame not judged')
             self.d.forget(ch)
             return
         if self.fvs_source == 'internal':
@@ -312,18 +350,25 @@ class DiagnosisNode(Node):
     def _stale(self, channels: Sequence[str]) -> tuple[bool, str]:
         now = time.monotonic()
         lasts = [self.inputs[c].last for c in channels if self.inputs[c].last is not None]
+        frames = [self.inputs[c].last_frame for c in channels if self.inputs[c].last_frame is not None]
+        hint = ''
+        if self.fvs_source == 'topic' and frames and now - max(frames) <= self.stale_timeout:
+            hint = ' (frames are arriving but no spectra: is fvs_node running?)'
         if not lasts:
-            return True, 'no input yet'
+            return True, 'no input yet' + hint
         age = now - max(lasts)
         if age > self.stale_timeout:
-            return True, f'no input for {age:.1f} s'
+            return True, f'no input for {age:.1f} s' + hint
         return False, ''
 
     def _watch(self) -> None:
         state = tuple(self._stale([c])[0] for c in CHANNEL_TOPICS)
         if state != self._stale_state:
             self._stale_state = state
-            if any(state):
+            if all(state):
+                self.d.interrupt()
+                self.pending.clear()
+            elif any(state):
                 for c, s in zip(CHANNEL_TOPICS, state):
                     if s:
                         self.d.forget(c)
@@ -368,16 +413,21 @@ class DiagnosisNode(Node):
                         if math.isfinite(val):
                             kv[f'{c}.{k}'] = f'{val:.4g}'
             if v.cls == 'rub':
-                st.level = diag_level(1 if v.level == 1 else 2)
+                st.level = diag_level(2 if v.level > 1 or errors else 1)
                 st.message = f'{v.label} rub: ' + '; '.join(v.reasons[:3])
             elif v.cls == 'other':
-                st.level = diag_level(1)
+                st.level = diag_level(2 if errors else 1)
                 st.message = 'anomaly, not rub: ' + '; '.join(v.reasons[:2])
             else:
                 st.level = diag_level(2 if errors else 0)
-                st.message = 'no rub' + (f'; {"; ".join(errors)}' if errors else '')
+                st.message = 'no rub'
+            if errors:
+                st.message += f'; input errors: {"; ".join(errors)}'
             if self.d.baseline is None:
                 st.message += ' [no baseline: absolute rules]'
+            elif 'absolute' in v.modes.values():
+                st.message += ' [outside the baseline\'s speed bands: absolute rules for ' \
+                              + ','.join(c for c, m in v.modes.items() if m == 'absolute') + ']'
         st.values = [KeyValue(key=k, value=str(x)) for k, x in kv.items()]
         return st
 

@@ -32,11 +32,26 @@ class ChannelTrace:
     speeds: list[float] = field(default_factory=list)
     times: list[float] = field(default_factory=list)
     indicators: list[dict[str, float]] = field(default_factory=list)
+    #: Per kept frame, the smoothed zone quantities {'rms', 'pp'} (always kept with the spectra).
+    zone_values: list[dict[str, float]] = field(default_factory=list)
     flags: list[int] = field(default_factory=list)
     #: The frames' samples (the first ``max_samples_frames``), for waveform and orbit plots.
     samples: list[np.ndarray] = field(default_factory=list)
     #: The last frame: (t_s, speed, flags, samples).
     kept: dict[str, tuple[float, float, int, np.ndarray]] = field(default_factory=dict)
+
+
+#: The shortest frame judged (samples per channel).
+MIN_FRAME = 16
+
+
+def frame_problem(samples: np.ndarray) -> str | None:
+    """Why a frame of samples (N x 2) cannot be judged, or None."""
+    if samples.ndim != 2 or samples.shape[1] != 2 or len(samples) < MIN_FRAME:
+        return f'frame of shape {samples.shape}: expected (N >= {MIN_FRAME}, 2)'
+    if not np.all(np.isfinite(samples)):
+        return 'NaN or inf samples'
+    return None
 
 
 class FramePipeline:
@@ -80,11 +95,7 @@ class FramePipeline:
         tr.frames += 1
         tr.fs = header.fs
         t = header.sample_index / header.fs
-        problem = None
-        if samples.ndim != 2 or samples.shape[1] != 2 or len(samples) < 16:
-            problem = f'frame of shape {samples.shape}: expected (N >= 16, 2)'
-        elif not np.all(np.isfinite(samples)):
-            problem = 'NaN or inf samples'
+        problem = frame_problem(samples)
         if problem is None:
             try:
                 spec, speed = self.spectrum(header, samples)
@@ -101,6 +112,8 @@ class FramePipeline:
             tr.speeds.append(speed)
             tr.times.append(t)
             tr.flags.append(int(header.flags))
+            ind = a.indicators if a is not None else {}
+            tr.zone_values.append({'rms': ind.get('rms', math.nan), 'pp': ind.get('pp', math.nan)})
             if self.max_samples_frames:
                 tr.indicators.append(dict(a.indicators) if a is not None else {})
             if len(tr.samples) < self.max_samples_frames:
@@ -119,7 +132,14 @@ class FramePipeline:
             tr.problems['spectrum without speed'] = tr.problems.get('spectrum without speed', 0) + 1
             self.d.forget(channel)
             return self._complete(channel, header.sample_index, t)
-        self.d.update(channel, table, speed_rad_s=header.speed, t_s=t)
+        a = self.d.update(channel, table, speed_rad_s=header.speed, t_s=t)
+        if self.keep:
+            tr.spectra.append(FullVectorSpectrum.from_table(table, header.speed / (2 * math.pi)))
+            tr.speeds.append(header.speed)
+            tr.times.append(t)
+            tr.flags.append(int(header.flags))
+            if self.max_samples_frames:
+                tr.indicators.append(dict(a.indicators) if a is not None else {})
         return self._complete(channel, header.sample_index, t)
 
     def _complete(self, channel: str, index: int, t: float) -> Verdict | None:
@@ -184,4 +204,4 @@ def average_spectrum(spectra: list[FullVectorSpectrum]) -> dict[str, Any]:
             'frames': len(spectra)}
 
 
-__all__ = ['ChannelTrace', 'FramePipeline', 'average_spectrum']
+__all__ = ['ChannelTrace', 'FramePipeline', 'MIN_FRAME', 'average_spectrum', 'frame_problem']

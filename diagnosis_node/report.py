@@ -668,11 +668,13 @@ def render_markdown(s: dict[str, Any], figures: list[FigureRecord], checks: list
     for r in sev['reasons']:
         lines.append(f'- {r}')
     sp = s['speed']
-    lines += ['', f"Speed: median {sp['median_rpm']:.0f} rpm (range {sp['min_rpm']:.0f}-{sp['max_rpm']:.0f})"
+    lines += ['', (f"Speed: median {sp['median_rpm']:.0f} rpm (range {sp['min_rpm']:.0f}-{sp['max_rpm']:.0f})"
+                   if sp.get('median_rpm') is not None and sp.get('min_rpm') is not None else 'Speed: unknown (no frame judged)')
               + (f", Omega {sp['omega_ratio_median']:.2f} with omega_n = {sp['first_critical_speed_rad_s']:.1f} rad/s"
                  if sp.get('omega_ratio_median') else '') + f". Input: `{s['input']}` ({s['input_kind']}).", '']
     if s.get('zones'):
-        lines += ['## Vibration zones', '', _md_table([[ch, z['quantity'], f"{z['value']:.4g} {z['unit']}", z['zone'],
+        lines += ['## Vibration zones', '', _md_table([[ch, z['quantity'], f"{z['value']:.4g} {z['unit']}" if z['value'] is not None
+                                                         else 'not measured', z['zone'] or '-',
                                                          ' / '.join(f'{v:.3g}' for v in z['limits'])]
                                                         for ch, z in s['zones'].items()],
                                                        ['pair', 'quantity', 'value', 'zone', 'limits A/B, B/C, C/D']), '']
@@ -690,13 +692,13 @@ def render_markdown(s: dict[str, Any], figures: list[FigureRecord], checks: list
     for f in figures:
         lines += [f'### {f.title}', '', f'![{f.title}]({f.path.name})', '']
     if s.get('fvs'):
-        lines += ['## FVS per order (steady frames)', '']
+        lines += ['## FVS per order', '']
         for ch, fv in s['fvs'].items():
             k, unit = SCALE[ch]
             rows = [[_order_label(o), *(f'{v * k:.4g}' if v is not None else 'n/a' for v in (ra, rb)),
                      f'{al:.3f}' if al is not None else 'n/a', f'{ph:.3f}' if ph is not None else 'n/a', f'{rt:.3f}' if rt is not None else 'n/a']
                     for o, ra, rb, al, ph, rt in zip(fv['order'], fv['Ra'], fv['Rb'], fv['alpha'], fv['phi'], fv['ratio'])]
-            lines += [f'**{ch}** ({fv["frames"]} frames)', '', _md_table(rows, ['order', f'Ra ({unit})', f'Rb ({unit})', 'alpha (rad)', 'phi (rad)', 'Rb/Ra']), '']
+            lines += [f'**{ch}**: {fv["frames"]} frames, averaged over {fv.get("averaged_over", "the frames")}', '', _md_table(rows, ['order', f'Ra ({unit})', f'Rb ({unit})', 'alpha (rad)', 'phi (rad)', 'Rb/Ra']), '']
     if checks:
         lines += ['## The paper check (sections 4.1.1-4.1.2, simulation)', '',
                   'Our model at its default parameters (MODEL.md), on a 600-3000 rpm sweep every 100 rpm:', '',

@@ -122,6 +122,26 @@ class FullVectorSpectrum:
                 'ratio': self.ratio, 'flags': self.flags.astype(float)}
         return np.column_stack([cols[f] for f in SPECTRUM_FIELDS])
 
+    @classmethod
+    def from_table(cls, table: np.ndarray, f1_hz: float = math.nan) -> FullVectorSpectrum:
+        """The spectrum back from its contract rows (a ``fvs/*`` message), without the waveform.
+
+        The ellipse model ``z = exp(j alpha) (Ra cos(k theta + phi) + j Rb sin(k theta + phi))``
+        gives ``Zp = (Ra + Rb)/2 exp(j (alpha + phi))`` and ``Zr = (Ra - Rb)/2 exp(j (alpha - phi))``;
+        ``forward``, ``reverse``, ``X`` and ``Y`` follow from them.  ``dc`` (not in the contract) is NaN.
+        """
+        t = np.asarray(table, dtype=float)
+        col = {name: t[:, i] for i, name in enumerate(SPECTRUM_FIELDS)}
+        Ra, Rb, alpha, phi = col['Ra'], col['Rb'], col['alpha'], col['phi']
+        Zp = (Ra + Rb) / 2 * np.exp(1j * (alpha + phi))
+        Zr = (Ra - Rb) / 2 * np.exp(1j * (alpha - phi))
+        with np.errstate(invalid='ignore', divide='ignore'):
+            absr = np.abs(Rb) / Ra
+        return cls(order=col['order'].copy(), Ra=Ra.copy(), Rb=Rb.copy(), alpha=alpha.copy(), phi=phi.copy(),
+                   ratio=col['ratio'].copy(), abs_ratio=absr, flags=col['flags'].astype(np.int64),
+                   forward=np.abs(Zp), reverse=np.abs(Zr), X=Zp + np.conj(Zr), Y=-1j * (Zp - np.conj(Zr)),
+                   Zp=Zp, Zr=Zr, f1_hz=float(f1_hz), dc=complex(math.nan, math.nan), revolutions=math.nan)
+
 
 @njit(cache=True)
 def _features_compiled(Zp, Zr, resolved, tol, none_tol, f_none, f_circle, f_line, f_unres):

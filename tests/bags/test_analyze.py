@@ -144,3 +144,64 @@ def test_unreadable_input_exits_2_with_one_line(runs, tmp_path, capsys, make):
     assert err.strip() and err.strip().count('\n') == 0 and 'Traceback' not in err
     named = tmp_path / 'b.json' if make == 'bad-baseline' else target
     assert str(named) in err  # the message names the file at fault
+
+
+def test_a_spectra_only_bag_gives_the_same_fvs_and_says_zones_are_not_measured(runs, capsys, tmp_path):
+    """A bag holding only fvs/* spectra (no waveforms) of the rubbing run: analysed without error,
+    its averaged FVS equals that of the file's own frames, and the zones say 'not measured'."""
+    import math
+
+    from diagnosis_node.baseline import load_config
+    from fvs_node.fvs import full_vector_spectrum
+    from rotor_common import contract as C
+    from rotor_common.bag import BagWriter
+    from rotor_common.bag.codec import spectrum_cdr
+    from rotor_common.bag.reader import read_frames, read_messages
+
+    assert rubmon(['ingest', str(runs / 'rub.npz'), '--out', str(tmp_path / 'frames')]) == 0
+    orders = tuple(load_config()['orders'])
+    with BagWriter(tmp_path / 'spectra', storage='mcap') as w:
+        ids: dict[str, int] = {}
+        for m in read_messages(tmp_path / 'frames', ['/rig/config']):
+            ids.setdefault(m.topic, w.add_topic(m.topic, m.msgtype))
+            w.write(ids[m.topic], m.log_time_ns, m.raw)
+        for topic, t, fr in read_frames(tmp_path / 'frames'):
+            h = fr.header
+            s = full_vector_spectrum(fr.samples[:, 0], fr.samples[:, 1], h.fs, h.speed / (2 * math.pi), orders,
+                                     keyphasor_angle=h.keyphasor_angle if math.isfinite(h.keyphasor_angle) else 0.0)
+            name = C.FVS_SHAFT.name if 'shaft' in topic else C.FVS_BEARING.name
+            if name not in ids:
+                ids[name] = w.add_topic(name, C.FLOAT64_MULTIARRAY)
+            w.write(ids[name], t, spectrum_cdr(h, s.table()))
+    f = analyze_json(capsys, tmp_path / 'frames', '--out', tmp_path / 'f')
+    s = analyze_json(capsys, tmp_path / 'spectra', '--out', tmp_path / 's')
+    assert s['inputs_used'] == ['shaft', 'bearing'] and s['fvs']['shaft']['frames'] == f['fvs']['shaft']['frames']
+    for ch in ('shaft', 'bearing'):
+        for key in ('Ra', 'Rb'):
+            np.testing.assert_allclose(np.array(s['fvs'][ch][key], float), np.array(f['fvs'][ch][key], float), rtol=1e-9)
+        assert s['zones'][ch]['value'] is None
+    capsys.readouterr()
+    assert rubmon(['analyze', str(tmp_path / 'spectra'), '--out', str(tmp_path / 's2')]) == 0
+    assert 'not measured (no waveform)' in capsys.readouterr().out
+
+
+def test_slow_roll_is_not_judged_and_the_summary_says_why(tmp_path, capsys):
+    """A 150 rpm recording (below min_speed_rad_s): verdict none, with the reason, and the speed."""
+    assert rubmon(['simulate', '--rpm', '150', '--duration', '2', '--settle', '0.5', '--out', str(tmp_path / 'slow.npz')]) == 0
+    s = analyze_json(capsys, tmp_path / 'slow.npz', '--out', tmp_path / 'o')
+    assert s['severity']['level'] == 0 and any('slow roll' in r for r in s['severity']['reasons'])
+    assert abs(s['speed']['median_rpm'] - 150) < 1
+
+
+def test_batch_outputs_of_inputs_with_the_same_name_do_not_collide(runs, tmp_path, capsys):
+    """a/rub.npz and b/rub.npz in one batch: two summaries, in distinct folders."""
+    import shutil
+
+    for sub in ('a', 'b'):
+        (tmp_path / sub).mkdir()
+        shutil.copy(runs / 'rub.npz', tmp_path / sub / 'rub.npz')
+    out = tmp_path / 'out'
+    assert rubmon(['analyze', str(tmp_path / 'a' / 'rub.npz'), str(tmp_path / 'b' / 'rub.npz'), '--out', str(out)]) == 0
+    assert sorted(p.parent.name for p in out.glob('*/summary.json')) == ['a_rub.npz', 'b_rub.npz']
+    docs = [json.loads((out / n / 'summary.json').read_text()) for n in ('a_rub.npz', 'b_rub.npz')]
+    assert [d['input'] for d in docs] == [str(tmp_path / 'a' / 'rub.npz'), str(tmp_path / 'b' / 'rub.npz')]

@@ -223,3 +223,68 @@ def test_thresholds_are_parameters(context, executor, namespace):
     bad = node.set_parameters([Parameter('contact_duty.moderate', value=0.9)])[0]
     assert not bad.successful and 'contact_duty' in bad.reason
     assert node.d.cfg['contact_duty']['moderate'] == 0.15
+
+
+def test_spectra_stop_while_frames_flow_goes_stale_and_says_why(context, executor, namespace, rubbing):
+    """fvs_source topic: when the spectra stop (fvs_node died) but frames keep arriving, the rub
+    status still goes STALE within 2 s, naming the likely cause, and no severity is published."""
+    doc, frames = rubbing
+    rig, node = _setup(context, executor, namespace, fvs=True)
+    rig.send(frames[:6], executor, period=0.03)
+    spin_until(executor, lambda: len(rig.severity) >= 4, timeout=20, what='severities')
+    fvs = [n for n in executor.get_nodes() if isinstance(n, FvsNode) and n.get_namespace() == namespace][0]
+    executor.remove_node(fvs)
+    fvs.destroy_node()
+    t_stop = time.monotonic()
+    n = len(rig.severity)
+    h0 = frames[5][0]
+    more = [(h.with_(seq=h0.seq + 1 + k, sample_index=h0.sample_index + (k + 1) * N), s, b)
+            for k, (h, s, b) in enumerate(frames[:8])]
+    rig.send(more, executor, period=0.3)                 # 2.4 s of frames without spectra
+    stale = [(t, s) for t, s in rig.diag if t > t_stop and s.name == 'diagnosis_node: rub' and s.level[0] == 3]
+    assert stale and stale[0][0] - t_stop <= 2.0
+    assert 'fvs_node' in stale[-1][1].message
+    assert len(rig.severity) <= n + 1
+
+
+def test_after_stale_a_level_is_earned_again_and_the_episode_ends(context, executor, namespace, rubbing, healthy):
+    """Rub frames, then silence (STALE), then healthy frames: the first severities after the gap
+    are not the old alarm carried over, and the rub episode ended before the gap."""
+    _, rub = rubbing
+    _, ok = healthy
+    rig, node = _setup(context, executor, namespace)
+    doc = rubbing[0]
+    rig.config.publish(String(data=C.encode_rig_config(doc)))
+    spin_until(executor, lambda: node.d.geometry.orbit_ready, what='rig/config received')
+    rig.send(rub, executor)
+    spin_until(executor, lambda: len(rig.severity) >= len(rub) - 1, what='rub severities')
+    assert max(v for _, v in rig.severity) >= 1
+    spin_until(executor, lambda: any(s.level[0] == 3 for s in rig.status('rub')), timeout=4, what='STALE')
+    n = len(rig.severity)
+    h0 = rub[-1][0]
+    later = [(h.with_(seq=h0.seq + 1 + k, sample_index=h0.sample_index + (k + 50) * N), s, b)
+             for k, (h, s, b) in enumerate(ok[:6])]
+    node.d.set_geometry(node.d.geometry.__class__.from_rig_config({**doc, 'clearance_m': 0.3e-3}))
+    rig.send(later, executor)
+    spin_until(executor, lambda: len(rig.severity) >= n + 5, what='severities after the gap')
+    assert all(v == 0 for _, v in rig.severity[n:])
+    ep = node.d.episodes[0]
+    assert ep.cls == 'rub' and ep.end_s is not None and ep.end_s <= rub[-1][0].sample_index / 5120.0 + 1e-9
+
+
+def test_mistyped_rig_config_is_ignored_and_numeric_parameters_accept_integers(context, executor, namespace, rubbing):
+    """A rig/config that is valid JSON but has a mistyped field is ignored with a warning (the node
+    keeps its geometry and keeps running); `-p first_critical_speed_rad_s:=272` (an integer) is
+    accepted as 272.0; a string for a number is refused with the parameter's name."""
+    doc, frames = rubbing
+    rig, node = _setup(context, executor, namespace, first_critical_speed_rad_s=272)
+    assert node.d.cfg['first_critical_speed_rad_s'] == 272.0
+    rig.config.publish(String(data=C.encode_rig_config(doc)))
+    spin_until(executor, lambda: node.d.geometry.orbit_ready, what='rig/config received')
+    rig.config.publish(String(data=C.encode_rig_config({**doc, 'plate_angle_rad': 'up'})))   # raised in the callback before
+    rig.config.publish(String(data=C.encode_rig_config({**doc, 'clearance_m': 0.2e-3})))    # in order, after it
+    spin_until(executor, lambda: node.d.geometry.clearance_m == 0.2e-3, what='the next rig/config applied')
+    rig.send(frames[:4], executor)
+    spin_until(executor, lambda: len(rig.severity) >= 3, what='still judging')
+    bad = node.set_parameters([Parameter('baseline.sigma', value='five')])[0]
+    assert not bad.successful and 'baseline.sigma' in bad.reason

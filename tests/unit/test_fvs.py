@@ -62,6 +62,22 @@ def test_coherent_frame_recovers_every_feature_to_1e9(method):
     assert s.dc == pytest.approx(50e-6 - 120e-6j, abs=1e-15)
 
 
+def test_spectrum_rebuilt_from_its_contract_rows_equals_the_measured_one():
+    """A fvs/* message carries only (order, Ra, Rb, alpha, phi, ratio, flags): rebuilding the
+    full-spectrum lines and the X/Y amplitudes from it gives back the measured ones (the ellipse
+    model is invertible up to the alpha/phi ambiguity, which leaves Zp, Zr unchanged)."""
+    from fvs_node.fvs import FullVectorSpectrum
+
+    x, y = ellipses(1024, 1800, COMPS, dc=50e-6 - 120e-6j, theta0=0.7)
+    s = full_vector_spectrum(x, y, FS, 30.0, ORDERS, keyphasor_angle=0.7)
+    back = FullVectorSpectrum.from_table(s.table(), 30.0)
+    scale = np.max(np.abs(s.Ra))
+    for name in ('forward', 'reverse', 'X', 'Y', 'Zp', 'Zr'):
+        assert_allclose(getattr(back, name), getattr(s, name), rtol=0, atol=1e-12 * scale, err_msg=name)
+    assert_allclose(back.table(), s.table(), rtol=0, atol=1e-15)
+    assert math.isnan(back.dc.real)
+
+
 @pytest.mark.parametrize('rpm', [600, 777, 1234, 1500, 2001, 2777, 3000])
 def test_least_squares_is_exact_off_line_at_any_speed(rpm):
     """Off-line components (0.5X between FFT lines at 1500 rpm): the order-domain fit still
