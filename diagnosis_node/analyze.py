@@ -280,6 +280,11 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
             modes.setdefault(ch, {})[m] = modes.setdefault(ch, {}).get(m, 0) + 1
     if baseline is None:
         severity['reasons'].append('no baseline: absolute rules only')
+    else:
+        outside = {ch: m.get('absolute', 0) for ch, m in modes.items() if m.get('absolute', 0)}
+        if outside:
+            severity['reasons'].append('outside the baseline\'s speed bands, absolute rules for '
+                                       + ', '.join(f'{n} {ch} frames' for ch, n in outside.items()))
     zone = {}
     for ch in used:
         # The worst (smoothed) frame of the recording, where and when it was, and the last zone:

@@ -284,7 +284,7 @@ class Baseline:
                 for k, b in bands.items():
                     bs = BandStats(int(b['frames']), {n: _Stat(int(v[0]), float(v[1]), float(v[2])) for n, v in b['stats'].items()})
                     bl.bands.setdefault(ch, {})[int(k)] = bs
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise BaselineError(f'malformed baseline: {exc!r}') from None
         if not bl.band_rpm > 0:
             raise BaselineError('baseline band_rpm must be > 0')

@@ -148,7 +148,7 @@ def _report_job(job: tuple) -> tuple[str, dict | None, str]:
     try:
         if is_sweep_dir(path):
             res = write_sweep_report(path, out, baseline=baseline, config=cfg, progress=not a.quiet and not many,
-                                     check_paper=not a.no_paper_check)
+                                     check_paper=not a.no_paper_check, options=a)
         else:
             analysis = run(path, baseline=baseline, config=cfg, options=a, plane=a.plane)
             res = write_report(analysis, out, progress=not a.quiet and not many, check_paper=not a.no_paper_check)
@@ -197,6 +197,16 @@ def cmd_accuracy(a: argparse.Namespace, _ros: list[str]) -> int:
     return 0
 
 
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float('nan')
+    if not (v > 0 and v < float('inf')):
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
+    return v
+
+
 def _xy(text: str) -> list[float]:
     try:
         x, y = (float(v) for v in text.split(','))
@@ -218,9 +228,9 @@ def add_commands(sub: Any) -> None:
     p.add_argument('--out', help='directory for summary.json (default: analysis/<input name>)')
     p.add_argument('--plane', help='plane (topic namespace) of a multi-plane bag (default: the first)')
     p.add_argument('--workers', type=int, default=os.cpu_count() or 1, help='processes for several inputs (default: all cores)')
-    p.add_argument('--clearance', type=float, metavar='M', help='rotor-stator radial clearance, m (overrides rig/config)')
+    p.add_argument('--clearance', type=_positive, metavar='M', help='rotor-stator radial clearance, m (overrides rig/config)')
     p.add_argument('--stator-centre', type=_xy, metavar='X,Y', help='stator centre in probe coordinates, m')
-    p.add_argument('--critical-speed', type=float, metavar='RAD_S', help='first critical speed, rad/s (for Omega rules)')
+    p.add_argument('--critical-speed', type=_positive, metavar='RAD_S', help='first critical speed, rad/s (for Omega rules)')
     add_mapping_options(p)
     p.set_defaults(func=cmd_analyze)
 
@@ -230,9 +240,9 @@ def add_commands(sub: Any) -> None:
     r.add_argument('--baseline', help='healthy baseline JSON to judge against')
     r.add_argument('--diagnosis-config', dest='config_yaml', help='diagnosis thresholds YAML')
     r.add_argument('--plane', help='plane (topic namespace) of a multi-plane bag')
-    r.add_argument('--clearance', type=float, metavar='M')
+    r.add_argument('--clearance', type=_positive, metavar='M')
     r.add_argument('--stator-centre', type=_xy, metavar='X,Y')
-    r.add_argument('--critical-speed', type=float, metavar='RAD_S')
+    r.add_argument('--critical-speed', type=_positive, metavar='RAD_S')
     r.add_argument('--no-paper-check', action='store_true', help='skip the model sweep behind the paper-check table')
     r.add_argument('--quiet', action='store_true', help='no progress bar')
     r.add_argument('--workers', type=int, default=os.cpu_count() or 1, help='processes for several inputs (default: all cores)')

@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .baseline import Baseline, BandStats, load_config
-from .indicators import Geometry, frame_indicators, smooth
+from .indicators import CIRCLE_RATIO, Geometry, frame_indicators, smooth
 
 LABELS = ('none', 'mild', 'moderate', 'severe')
 CLASSES = ('normal', 'rub', 'other')
@@ -472,12 +472,22 @@ class Diagnoser:
         return st.assessment
 
     def _temporal(self, st: _ChannelState, ind: Mapping[str, float], speed: float) -> dict[str, float]:
+        """Indicators over consecutive frames of one channel (paper 4.1, 4.1.2).
+
+        - ``angle_jump_deg``: change of the 1X major-axis angle since the previous frame (4.1:
+          jumps above 30 deg); NaN when the 1X ellipse is close to a circle (|Rb|/Ra > 0.7),
+          where alpha is ill-defined;
+        - ``rb1_sign_changes``: sign changes of Rb(1X) over the last 10 frames (4.1.2: the 1X
+          precession turns reverse), ignoring |Rb/Ra| < 0.05 (a line orbit has no direction);
+        - ``slope_3x``: 3X/1X growth per 100 rpm, a least-squares line over the last 20 frames
+          when they span >= 100 rpm of strictly increasing speed (4.1.2: a run-up).
+        """
         out: dict[str, float] = {}
         a = ind.get('alpha1', math.nan)
-        out['angle_jump_deg'] = math.degrees(_wrap_pi(a - st.last_alpha)) if math.isfinite(a) and math.isfinite(st.last_alpha) \
-            and ind.get('circular', 0) == 0 else math.nan
-        st.last_alpha = a
         r1 = ind.get('ratio1', math.nan)
+        out['angle_jump_deg'] = math.degrees(_wrap_pi(a - st.last_alpha)) if math.isfinite(a) and math.isfinite(st.last_alpha) \
+            and math.isfinite(r1) and abs(r1) <= CIRCLE_RATIO else math.nan
+        st.last_alpha = a
         if math.isfinite(r1) and abs(r1) > 0.05:
             st.rb_signs.append(1 if r1 > 0 else -1)
         s = list(st.rb_signs)

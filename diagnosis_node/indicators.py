@@ -18,7 +18,7 @@ from numba import njit
 
 from rotor_common.contract import SPECTRUM_FIELDS, OrderFlags
 
-#: Name -> (meaning, paper section).  The README's indicator table is generated from this.
+#: Name -> (meaning, paper section).  The README's indicator table lists the same names (a test checks it).
 INDICATOR_DOCS: Mapping[str, tuple[str, str]] = {
     'Ra1': ('1X principal vector Ra, channel unit', '3, 4.1'),
     'h2': ('Ra(2X)/Ra(1X)', '4.1.2'), 'h3': ('Ra(3X)/Ra(1X)', '4.1.2'), 'h4': ('Ra(4X)/Ra(1X)', '4.1.1'),
@@ -43,7 +43,15 @@ INDICATOR_DOCS: Mapping[str, tuple[str, str]] = {
     'omega_ratio': ('Omega = omega / omega_n (NaN when omega_n is unknown)', '4.1'),
     'noise': ('sensor-noise r.m.s. per direction from the second differences (robust), channel unit', '-'),
     'snr1': ('Ra(1X) / the noise floor of one order of the FVS (0.09 noise sqrt(1024/N))', '-'),
+    'angle_jump_deg': ('change of the 1X vector angle alpha since the previous frame, deg (NaN when the 1X '
+                       'ellipse is close to a circle)', '4.1'),
+    'rb1_sign_changes': ('sign changes of Rb(1X) over the last 10 frames (precession reversals)', '4.1.2'),
+    'slope_3x': ('least-squares slope of 3X/1X per 100 rpm over the last 20 frames of a run-up', '4.1.2'),
 }
+
+#: |Rb|/Ra above which an order's ellipse is "close to a circle" (paper 4.1): its major-axis
+#: angle alpha is then ill-defined.
+CIRCLE_RATIO = 0.7
 
 #: Orders whose exceedance counts as "high-order harmonics".
 HIGH_ORDERS = (4.0, 5.0, 6.0, 7.0, 8.0)
@@ -239,7 +247,7 @@ def spectrum_indicators(table: np.ndarray, *, reverse_high_min: float = 0.10) ->
     for i in range(len(order)):
         if not ok[i] or not (Ra[i] > 0):
             continue
-        if abs(Rb[i]) / Ra[i] > 0.7:
+        if abs(Rb[i]) / Ra[i] > CIRCLE_RATIO:
             circ += 1
         if order[i] >= 2 - 1e-9 and good1 and Ra[i] > reverse_high_min * ra1 and Rb[i] < 0:
             rev += 1

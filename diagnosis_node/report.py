@@ -740,20 +740,36 @@ def _mean_series_(pair: str, parts: list[Series]) -> Series:
 
 
 def write_sweep_report(path: str | Path, out: str | Path, *, baseline=None, config=None, progress: bool = True,
-                       check_paper: bool = True) -> dict[str, Any]:
-    """Report of a ``rubmon sweep`` directory: every speed analysed, curves vs speed, a verdict table."""
+                       check_paper: bool = True, options: Any = None) -> dict[str, Any]:
+    """Report of a ``rubmon sweep`` directory: every speed analysed, curves vs speed, a verdict table.
+
+    ``options`` are the command line's geometry overrides (``--clearance``, ``--stator-centre``,
+    ``--critical-speed``), applied to every run.
+
+    Raises
+    ------
+    ValueError
+        ``index.json`` unreadable, without runs, or a run without ``file`` and ``rpm``.
+    """
     from .analyze import run
 
     path, out = Path(path), Path(out)
+    try:
+        index = json.loads((path / 'index.json').read_text())
+        runs = sorted(index.get('runs', []), key=lambda r: float(r['rpm']))
+        for r in runs:
+            r['file'], r['rpm'] = str(r['file']), float(r['rpm'])
+    except (OSError, json.JSONDecodeError, AttributeError, TypeError, KeyError, ValueError) as exc:
+        raise ValueError(f'{path / "index.json"}: not a rubmon sweep index ({type(exc).__name__}: {exc})') from None
+    if not runs:
+        raise ValueError(f'{path / "index.json"}: the sweep has no runs')
     out.mkdir(parents=True, exist_ok=True)
-    index = json.loads((path / 'index.json').read_text())
-    runs = sorted(index.get('runs', []), key=lambda r: r['rpm'])
     bar = Progress(len(runs) + 4, f'report {path.name}') if progress else None
     parts: dict[str, list[Series]] = {}
     rows = []
     wn = None
     for r in runs:
-        a = run(path / r['file'], baseline=baseline, config=config)
+        a = run(path / r['file'], baseline=baseline, config=config, options=options)
         wn = wn or a.diagnoser.geometry.first_critical_speed_rad_s
         for p, tr in a.pipeline.trace.items():
             sr = series_from_trace(p, tr)

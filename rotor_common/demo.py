@@ -223,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     offline = [v.level if v.cls == 'rub' else 0 for v in analysis.pipeline.verdicts]
     n = min(len(live), len(offline))
     agree = sum(1 for x, y in zip(live[:n], offline[:n]) if x == y)
-    print(f'[demo] live rub/severity vs offline rubmon analyze of the bag: {agree}/{n} frames agree')
+    extra = '' if len(live) == len(offline) else f' (live {len(live)} verdicts, offline {len(offline)}: compared the first {n})'
+    print(f'[demo] live rub/severity vs offline rubmon analyze of the bag: {agree}/{n} frames agree{extra}')
     print('[demo] severity timeline (offline):')
     print('[demo]    t (s)    rpm  severity   class')
     for e in res['summary']['severity_timeline']:

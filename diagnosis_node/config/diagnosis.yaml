@@ -6,7 +6,8 @@
 orders: [0.3333333333333333, 0.5, 0.6666666666666666, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
 
 # Debounce: a level is raised after `raise_frames` consecutive frames at or above it, and
-# lowered one step after `clear_frames` consecutive frames below it (hysteresis).
+# lowered after `clear_frames` consecutive frames below it, to the highest level of those
+# frames (hysteresis).  An input gap (STALE) resets it.
 debounce:
   raise_frames: 3          # 0.6 s at the rig's 5 frames/s: longer than one impact burst
   clear_frames: 5          # 1 s: an alarm does not flicker off between intermittent touches
@@ -66,7 +67,7 @@ baseline:
 
 # Absolute rules (no baseline at this speed).  The paper's thresholds are kept as indicators and
 # reported, but on this machine the oil film alone exceeds several of them (see README), so the
-# absolute verdict needs corroboration by `corroboration` independent rub rules.
+# absolute verdict needs several independent rules to agree (the weights below).
 absolute:
   # Each rule that fires adds its weight; the absolute verdict is "rub" when the weights of the
   # rules that fired sum to at least 1 (no single paper rule is trusted alone on this machine).

@@ -23,6 +23,7 @@ def test_demo_runs_the_whole_graph_and_writes_a_report(tmp_path, capsys):
     out = capsys.readouterr().out
     m = re.search(r'offline rubmon analyze of the bag: (\d+)/(\d+) frames agree', out)
     assert m and m.group(1) == m.group(2) and int(m.group(2)) >= 68
+    assert '(live ' not in out                        # as many live verdicts as offline ones
     assert 'gap-free and acknowledged: True' in out
     assert re.search(r'verdict: (MILD|MODERATE|SEVERE) \(level [123], class rub\)', out)
     text = (rep / 'report.md').read_text()

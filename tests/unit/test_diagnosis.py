@@ -324,3 +324,51 @@ def test_accuracy_suite_command_writes_consistent_results(tmp_path, capsys):
         assert m['lookalikes']['cases'] == len(rows)
         assert m['lookalikes']['rub_false_alarms'] == sum(row['pred'] > 0 for row in rows)
     assert 'held-out acc' in capsys.readouterr().out
+
+
+def test_every_indicator_is_in_the_readme_table_with_its_paper_section():
+    """The README's indicator table names every indicator of INDICATOR_DOCS (h2..h8 as a range)."""
+    from pathlib import Path
+
+    from diagnosis_node.indicators import INDICATOR_DOCS
+
+    text = (Path(__file__).resolve().parents[2] / 'README.md').read_text()
+    table = text.split('### Indicators', 1)[1].split('###', 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith('| `')]
+    names = {n.strip().strip('`').strip() for line in rows for n in line.split('|')[1].replace('…', ',').split(',')}
+    names |= {f'h{n}' for n in range(2, 9)} if 'h2' in names and 'h8' in names else set()
+    missing = [k for k in INDICATOR_DOCS if k not in names]
+    assert not missing, missing
+    for k, (_meaning, section) in INDICATOR_DOCS.items():
+        assert section, k
+
+
+def test_temporal_indicators_angle_jump_sign_changes_and_3x_slope():
+    """Paper 4.1/4.1.2 temporal rules on synthetic frames with known answers: a 1X ellipse
+    turned by 40 deg between frames is a 40 deg angle jump (not computed for a near-circle);
+    Rb(1X) alternating in sign counts its changes; 3X/1X growing by 0.05 per 100 rpm in a
+    run-up is a slope of 0.05."""
+    d = Diagnoser(geometry=Geometry(first_critical_speed_rad_s=WN))
+    x, y = frame([(1, 50e-6, 10e-6, 0.2, 0.0)])
+    d.update('shaft', table_of(x, y), x, y, speed_rad_s=2 * np.pi * 30, t_s=0.0)
+    x, y = frame([(1, 50e-6, 10e-6, 0.2 + math.radians(40), 0.0)])
+    a = d.update('shaft', table_of(x, y), x, y, speed_rad_s=2 * np.pi * 30, t_s=0.2)
+    assert a.indicators['angle_jump_deg'] == pytest.approx(40.0, abs=0.01)
+    assert any(f.rule == 'angle_jump' for f in a.findings)
+    x, y = frame([(1, 50e-6, 45e-6, 1.5, 0.0)])          # near-circle: alpha ill-defined
+    assert math.isnan(d.update('shaft', table_of(x, y), x, y, speed_rad_s=2 * np.pi * 30, t_s=0.4).indicators['angle_jump_deg'])
+
+    d = Diagnoser(geometry=Geometry(first_critical_speed_rad_s=WN))
+    for k in range(6):
+        x, y = frame([(1, 50e-6, (20e-6 if k % 2 == 0 else -20e-6), 0.2, 0.0)])
+        a = d.update('shaft', table_of(x, y), x, y, speed_rad_s=2 * np.pi * 30, t_s=0.2 * k)
+    assert a.indicators['rb1_sign_changes'] == 5
+
+    d = Diagnoser(geometry=Geometry(first_critical_speed_rad_s=WN))
+    for k in range(8):
+        rpm = 1500 + 40 * k
+        f1 = rpm / 60
+        h3 = 0.05 + 0.05 * (rpm - 1500) / 100
+        x, y = frame([(1, 50e-6, 10e-6, 0.2, 0.0), (3, h3 * 50e-6, 2e-6, 0.4, 0.0)], f1=f1)
+        a = d.update('shaft', table_of(x, y, f1), x, y, speed_rad_s=2 * np.pi * f1, t_s=0.2 * k)
+    assert a.indicators['slope_3x'] == pytest.approx(0.05, rel=1e-3)
