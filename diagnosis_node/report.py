@@ -527,7 +527,7 @@ def paper_check() -> list[dict[str, str]]:
         f'no contact at 1500 rpm: max orbit radius {rmax[i15]:.2f} c, contact fraction {cf[i15]:.3f}; contact starts at '
         f'{rpm[np.argmax(cf > 0)]:.0f} rpm', cf[i15] > 0,
         f'with the stator centred on the 1500 rpm static position and a first critical speed of {crit:.0f} rpm, the 1500 rpm '
-        'unbalance orbit stays inside the 0.12 mm clearance')
+        f'unbalance orbit stays inside the {p.clearance_m * 1e3:.2f} mm clearance')
     h = [val('shaft', 1500, o, 'Ra') / val('shaft', 1500, 1.0, 'Ra') for o in (2.0, 3.0)]
     row('4.1.1: shaft X/Y spectra at 1500 rpm dominated by 1X, weak 2X-8X',
         f'shaft 2X = {h[0]:.2f}, 3X = {h[1]:.2f} of 1X', max(h) < 0.3,
@@ -537,9 +537,12 @@ def paper_check() -> list[dict[str, str]]:
         f'shaft Rb(1X)/Ra(1X) = {rb1 / val("shaft", 1500, 1.0, "Ra"):.2f} at 1500 rpm', rb1 > 0)
     b56 = [val('bearing', 1500, o, 'Ra') / val('bearing', 1500, 1.0, 'Ra') for o in (5.0, 6.0)]
     b56rb = [val('bearing', 1500, o, 'Rb') for o in (5.0, 6.0)]
+    # Agree only if every prominent (> 10 % of 1X) order of 5X/6X precesses backwards, and one is prominent.
+    prominent = [k for k in range(2) if b56[k] > 0.1]
     row('4.1.1: bearing 5X/6X prominent with reverse precession (Rb < 0)',
         f'bearing 5X = {b56[0]:.2f}, 6X = {b56[1]:.2f} of 1X; Rb(5X) {"<" if b56rb[0] < 0 else ">="} 0, Rb(6X) {"<" if b56rb[1] < 0 else ">="} 0',
-        max(b56) > 0.1 and min(b56rb) < 0, 'housing harmonics here come from the oil film; their precession follows the film')
+        bool(prominent) and all(b56rb[k] < 0 for k in prominent),
+        'housing harmonics here come from the oil film; their precession follows the film')
     ra1 = np.array([F['shaft'][i].Ra[list(F['shaft'][i].order).index(1.0)] for i in range(len(rpm))])
     ipk = int(np.argmax(ra1))
     drops = -np.diff(ra1) / ra1[:-1]
@@ -550,18 +553,28 @@ def paper_check() -> list[dict[str, str]]:
         f'shaft Ra(1X) {ra1[0] * 1e6:.1f} -> {ra1[-1] * 1e6:.1f} um, maximum at {rpm[ipk]:.0f} rpm, no peak at {crit:.0f} rpm: '
         f'{not local_peak}; largest dip {max(drops[worst], 0) * 100:.1f} % at {rpm[worst + 1]:.0f} rpm',
         ipk == len(rpm) - 1 and not local_peak,
-        'the rub limits the excursion to about 1.2 c once the rotor touches (from 1700 rpm)')
+        f'the rub limits the excursion to at most {max(rmax):.2f} c once the rotor touches (from {rpm[np.argmax(cf > 0)]:.0f} rpm)')
     b1 = np.array([F['bearing'][i].Ra[1] for i in range(len(rpm))])
     b2 = np.array([F['bearing'][i].Ra[2] for i in range(len(rpm))])
     sel = (rpm >= 2300) & (rpm <= 3000)
+    r21 = b2 / b1
+    i21 = int(np.argmax(r21))
+    above = rpm[r21 > 1]
     row('4.1.2 (Fig. 8): bearing 2X > 1X for Omega 0.88-1.15 (2300-3000 rpm)',
-        f'bearing 2X/1X over 2300-3000 rpm: {np.min(b2[sel] / b1[sel]):.2f}-{np.max(b2[sel] / b1[sel]):.2f}',
-        bool(np.all(b2[sel] > b1[sel])), 'in this model the housing 2X exceeds 1X only where the film harmonics peak (near 1800-2000 rpm)')
-    b3 = np.array([F['bearing'][i].Ra[3] / F['bearing'][i].Ra[1] for i in range(len(rpm))])
+        f'bearing 2X/1X over 2300-3000 rpm: {np.min(r21[sel]):.2f}-{np.max(r21[sel]):.2f}; over the sweep it peaks at '
+        f'{rpm[i21]:.0f} rpm ({r21[i21]:.2f})',
+        bool(np.all(b2[sel] > b1[sel])),
+        (f'the housing 2X exceeds 1X only at {above.min():.0f}-{above.max():.0f} rpm here' if len(above) else
+         'the housing 2X never exceeds 1X in this sweep')
+        + f'; its largest share of 1X is at {rpm[i21]:.0f} rpm, where the oil film\'s own harmonics are strongest')
+    b3 = np.array([F['bearing'][i].Ra[3] for i in range(len(rpm))])
     i3 = int(np.argmax(b3))
-    row('4.1.2 (Fig. 8): bearing 3X rises rapidly after 1800 rpm, peaks near 2400 rpm, then falls',
-        f'bearing 3X/1X peaks at {rpm[i3]:.0f} rpm ({b3[i3]:.2f})', abs(rpm[i3] - 2400) <= 200,
-        'the housing 3X follows the oil film nonlinearity, strongest near 1500-1800 rpm here')
+    grow = rpm[int(np.argmax(np.diff(b3))) + 1]
+    row('4.1.2 (Fig. 8): bearing 3X principal vector rises rapidly after 1800 rpm, peaks near 2400 rpm, then falls',
+        f'bearing Ra(3X) peaks at {rpm[i3]:.0f} rpm ({b3[i3] * 1e3:.4f} mm/s), steepest rise at {grow:.0f} rpm',
+        abs(rpm[i3] - 2400) <= 200 and i3 < len(rpm) - 1,
+        'in this model the housing 3X grows with the journal orbit' + (' up to the top of the sweep' if i3 == len(rpm) - 1 else '')
+        + ': it has no peak near 2400 rpm' if abs(rpm[i3] - 2400) > 200 or i3 == len(rpm) - 1 else '')
     rbs = np.array([F['shaft'][i].Rb[1] for i in range(len(rpm))])
     low = rpm < 1700
     row('4.1.2 (Fig. 9): shaft 1X auxiliary vector negative (reverse) below 1700 rpm',
@@ -573,10 +586,11 @@ def paper_check() -> list[dict[str, str]]:
     row('4.1.2 (Fig. 10): bearing 1X auxiliary vector negative below 1800 rpm',
         f'bearing Rb(1X) below 1800 rpm negative at {int(np.sum(rbb[low] < 0))} of {int(low.sum())} speeds', bool(np.all(rbb[low] < 0)),
         'the housings follow the journal orbit, forward below the critical speed')
-    rb2 = np.array([F['shaft'][i].Rb[2] for i in range(len(rpm))])
     hi = rpm >= 2000
-    row('4.1.2: 2X auxiliary vectors negative above 2000 rpm',
-        f'shaft Rb(2X) >= 2000 rpm negative at {int(np.sum(rb2[hi] < 0))} of {int(hi.sum())} speeds', bool(np.all(rb2[hi] < 0)),
+    neg = {pair: int(np.sum(np.array([F[pair][i].Rb[2] for i in range(len(rpm))])[hi] < 0)) for pair in ('shaft', 'bearing')}
+    row('4.1.2 (Figs. 9-10): shaft and bearing 2X auxiliary vectors negative above 2000 rpm',
+        f'Rb(2X) at >= 2000 rpm negative at {neg["shaft"]} (shaft) and {neg["bearing"]} (bearing) of {int(hi.sum())} speeds',
+        all(n == int(hi.sum()) for n in neg.values()),
         'once the disk rubs over a forward-whirling 1X orbit, the contact force repeats twice per forward turn: the 2X follows the '
         'forward whirl')
     return rows
@@ -795,7 +809,7 @@ def write_sweep_report(path: str | Path, out: str | Path, *, baseline=None, conf
     if bar:
         bar.step('paper check')
     worst = max(rows, key=lambda r: r['level'], default=None)
-    summary = {'format': 'rubmon-sweep-summary', 'input': str(path), 'speeds': rows,
+    summary = {'format': 'rubmon-sweep-summary', 'input': str(path), 'first_critical_speed_rad_s': wn, 'speeds': rows,
                'severity': {'level': worst['level'], 'label': worst['label'], 'class': worst['class'],
                             'reasons': [f"at {worst['rpm']:.0f} rpm: {x}" for x in worst['reasons']]} if worst else {}}
     lines = [f'# rubmon report: sweep {path.name}', '', f"{len(rows)} steady speeds, {rows[0]['rpm']:.0f}-{rows[-1]['rpm']:.0f} rpm"

@@ -120,6 +120,16 @@ def test_sweep_directory_report(tmp_path):
     assert s['speeds'][0]['level'] == 0 and s['speeds'][-1]['class'] == 'rub'   # contact from ~1700 rpm
     for png in ('fvs_vs_speed.png', 'bode_polar.png', 'cascade.png', 'severity_vs_speed.png'):
         assert (tmp_path / 'rep' / png).is_file()
+    # the command line's geometry options reach every run of the sweep
+    assert rubmon(['report', str(tmp_path / 'sw'), '--out', str(tmp_path / 'rep2'), '--quiet', '--no-paper-check',
+                   '--critical-speed', '100']) == 0
+    assert json.loads((tmp_path / 'rep2' / 'summary.json').read_text())['first_critical_speed_rad_s'] == 100.0
+    # a sweep index without speeds is refused with one line and exit code 2
+    index = json.loads((tmp_path / 'sw' / 'index.json').read_text())
+    for r in index['runs']:
+        del r['rpm']
+    (tmp_path / 'sw' / 'index.json').write_text(json.dumps(index))
+    assert rubmon(['report', str(tmp_path / 'sw'), '--out', str(tmp_path / 'rep3'), '--quiet', '--no-paper-check']) == 2
 
 
 def test_batch_analyze_and_report_over_many_inputs(tmp_path, capsys):
