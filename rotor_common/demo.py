@@ -47,12 +47,16 @@ CLOSED_CLEARANCE_M = 0.12e-3
 LABELS = ('none', 'mild', 'moderate', 'severe')
 
 
-def _spin(ex: SingleThreadedExecutor, until, timeout: float) -> None:
+def _spin(ex: SingleThreadedExecutor, until, timeout: float, required: bool = True) -> bool:
+    """Spin until ``until()``; on timeout raise (``required``) or return False."""
     deadline = time.monotonic() + timeout
     while not until():
         if time.monotonic() > deadline:
-            raise RuntimeError('demo timed out')
+            if required:
+                raise RuntimeError('demo timed out')
+            return False
         ex.spin_once(timeout_sec=0.02)
+    return True
 
 
 def _stamp() -> str:
@@ -94,6 +98,7 @@ def run_in_process(bag: Path, seconds: float) -> float:
         frames = sim.seq
         _spin(ex, lambda: rec.counts.get('/shaft/displacement', 0) == frames and rec.counts.get('/fvs/shaft', 0) == frames
               and rec.counts.get('/rub/severity', 0) >= frames - 2, timeout=60)
+        _spin(ex, lambda: rec.counts.get('/rub/severity', 0) >= frames, timeout=3, required=False)   # the last ticks' verdicts
         wall = time.monotonic() - t0
         rec.close()
         return wall
