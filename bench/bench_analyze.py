@@ -30,7 +30,7 @@ from fvs_node.fvs import full_vector_spectrum  # noqa: E402
 from rotor_common.cli import main as rubmon  # noqa: E402
 
 SECONDS = 60.0
-REPEAT = 5
+REPEAT = 9
 
 
 def fvs_only(npz: Path) -> float:
@@ -48,12 +48,15 @@ def fvs_only(npz: Path) -> float:
     return time.perf_counter() - t0
 
 
-def timed(fn) -> list[float]:
-    out = []
+def timed(*fns) -> list[list[float]]:
+    """Seconds of each function over REPEAT rounds, interleaved (one call of each per round), so
+    that a slow spell of the machine weighs on the baseline as much as on the measurement."""
+    out: list[list[float]] = [[] for _ in fns]
     for _ in range(REPEAT):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            out[i].append(time.perf_counter() - t0)
     return out
 
 
@@ -66,9 +69,7 @@ def main() -> int:
         assert rubmon(['ingest', str(npz), '--out', str(bag)]) == 0
         s, _ = analyze(npz)           # warm-up: numba cache load, first-call costs
         frames = sum(s['frames'].values())
-        t_file = timed(lambda: analyze(npz))
-        t_bag = timed(lambda: analyze(bag))
-        t_fvs = timed(lambda: fvs_only(npz))
+        t_file, t_bag, t_fvs = timed(lambda: analyze(npz), lambda: analyze(bag), lambda: fvs_only(npz))
         exe = Path(sys.executable).parent / 'rubmon'
         cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'rotor_common.cli']
         walls = []

@@ -254,7 +254,8 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
         if not tr.spectra:
             continue
         sp = np.array(tr.speeds)
-        steady = [s for s, w in zip(tr.spectra, sp) if abs(w - np.median(sp)) <= 0.01 * np.median(sp)]
+        mid = float(np.median(sp))
+        steady = [s for s, w in zip(tr.spectra, sp) if abs(w - mid) <= 0.01 * mid]
         rpm = sp * 60 / (2 * math.pi)
         if len(steady) >= max(3, len(sp) // 4):
             over = f'steady frames (within 1 % of the median speed, {np.median(rpm):.0f} rpm)'

@@ -119,8 +119,11 @@ class FullVectorSpectrum:
     def table(self) -> np.ndarray:
         """Rows of SPECTRUM_FIELDS (order, Ra, Rb, alpha, phi, ratio, flags) for the contract."""
         cols = {'order': self.order, 'Ra': self.Ra, 'Rb': self.Rb, 'alpha': self.alpha, 'phi': self.phi,
-                'ratio': self.ratio, 'flags': self.flags.astype(float)}
-        return np.column_stack([cols[f] for f in SPECTRUM_FIELDS])
+                'ratio': self.ratio, 'flags': self.flags}
+        out = np.empty((len(self.order), len(SPECTRUM_FIELDS)))   # (faster than column_stack on the hot path)
+        for j, f in enumerate(SPECTRUM_FIELDS):
+            out[:, j] = cols[f]
+        return out
 
     @classmethod
     def from_table(cls, table: np.ndarray, f1_hz: float = math.nan) -> FullVectorSpectrum:

@@ -54,6 +54,14 @@ def accel_to_velocity_response(f: np.ndarray, fs: float, fc: float) -> np.ndarra
     return h2 * trap * h1
 
 
+
+def _pair(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(n, 2) array of two columns (np.column_stack costs more on the per-chunk path)."""
+    out = np.empty((len(x), 2))
+    out[:, 0] = x
+    out[:, 1] = y
+    return out
+
 class Integrator:
     """Streaming acceleration (m/s^2) to velocity (m/s), see the module docstring."""
 
@@ -262,9 +270,9 @@ class Bridge:
                 plane.buf = {}
                 plane.start = block.sample_index
             for kind, pair in plane.pairs.items():
-                xy = np.column_stack([si[pair.channels[0]], si[pair.channels[1]]]) @ pair.matrix.T
+                xy = _pair(si[pair.channels[0]], si[pair.channels[1]]) @ pair.matrix.T
                 self._append(plane, kind, xy)
-                self._append(plane, f'{kind}_raw', np.column_stack([raw[pair.channels[0]], raw[pair.channels[1]]]))
+                self._append(plane, f'{kind}_raw', _pair(raw[pair.channels[0]], raw[pair.channels[1]]))
             if plane.keyphasor is not None:
                 plane.keyphasor.feed(raw[plane.tach], block.sample_index)
             for aux in (plane.speed, plane.angle):
