@@ -123,6 +123,9 @@ def _validate(cfg: Mapping[str, Any]) -> None:
     positive('debounce.clear_frames', cfg['debounce']['clear_frames'])
     positive('smoothing_frames', cfg['smoothing_frames'])
     positive('baseline.band_rpm', cfg['baseline']['band_rpm'])
+    for key in ('sigma', 'ratio', 'sync_rise', 'sync_drop', 'fractional_min', 'h2_min_excess'):
+        positive(f'baseline.{key}', cfg['baseline'][key])
+    positive('min_snr', cfg['min_snr'], -1e-300)
     duty = cfg['contact_duty']
     if not 0 <= duty['mild'] < duty['moderate'] < duty['severe'] <= 1:
         raise ConfigError('contact_duty: need 0 <= mild < moderate < severe <= 1')

@@ -221,7 +221,7 @@ def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg
                 if fd.kind == 'rub' and fd.rule != 'orbit_contact':
                     f[i] = replace(fd, kind='other')
             return 1, 'other'
-    h2, t_h2 = ind.get('h2', math.nan), thr('h2', 0.1)
+    h2, t_h2 = ind.get('h2', math.nan), thr('h2', b['h2_min_excess'])
     if not rub and math.isfinite(h2) and math.isfinite(t_h2) and h2 > t_h2:
         f.append(Finding('2x_growth', channel, h2, t_h2, 1, 'other',
                          '2X above healthy with no fractional or high-order growth (misalignment-like)'))

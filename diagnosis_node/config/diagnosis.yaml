@@ -52,6 +52,7 @@ baseline:
   # harmonics than housing velocity sensors (the oil film alone puts 4X-8X at ~1 of 1X on the housing).
   min_excess: {shaft: 0.01, bearing: 0.08}
   fractional_min: 0.03     # a new fractional component must reach 3 % of 1X
+  h2_min_excess: 0.10      # 2X growth alone ("other", misalignment-like) must exceed healthy by 10 % of 1X
   sync_drop: 0.10          # 1X amplitude below (1 - this) x healthy: the stator carries load (rub-like only with other evidence)
   # 1X above (1 + this) x the healthy 1X at this speed, with no fractional growth: "other"
   # (unbalance/looseness-like; the oil film's harmonics grow with the orbit).  Rub limits 1X:
