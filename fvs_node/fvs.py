@@ -255,9 +255,16 @@ class SlowRoll:
         """Vector average of the X/Y phasors of frames recorded at slow roll."""
         if not spectra:
             raise FvsError('slow roll: no frames to capture')
-        X = np.nanmean([s.X for s in spectra], axis=0)
-        Y = np.nanmean([s.Y for s in spectra], axis=0)
-        return cls(spectra[0].order.copy(), X, Y, complex(np.mean([s.dc for s in spectra])))
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)    # an order unresolved in every frame
+            X = np.nanmean([s.X for s in spectra], axis=0)
+            Y = np.nanmean([s.Y for s in spectra], axis=0)
+        # An order never resolved at slow roll (e.g. 0.5X in a frame shorter than two
+        # revolutions) has no runout estimate: nothing is subtracted there.
+        return cls(spectra[0].order.copy(), np.nan_to_num(X, nan=0.0), np.nan_to_num(Y, nan=0.0),
+                   complex(np.mean([s.dc for s in spectra])))
 
     def vectors_for(self, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """X, Y runout at ``order`` (zero where no slow-roll vector was captured)."""

@@ -23,6 +23,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -31,6 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 
 from rotor_common import contract as C
 from rotor_common.ros import declare, declare_array, diag_level, qos_profile, run_node
@@ -97,11 +99,16 @@ class FvsNode(Node):
         avg_k = declare(self, 'averaging', 1, 'Average this many analysis frames per published spectrum', low=1, high=10000)
         avg_mode = declare(self, 'averaging_mode', 'vector', 'vector (synchronous, keyphasor-referenced) or rms', choices=('vector', 'rms'))
         self.f1_source = declare(self, 'f1_source', 'auto', 'Running frequency from the header, the speed topic, or estimated', choices=F1_SOURCES)
-        slow_roll_file = declare(self, 'slow_roll_file', '', 'JSON slow-roll vectors to subtract (see fvs_node/fvs.py SlowRoll)')
+        slow_roll_file = declare(self, 'slow_roll_file', '', 'JSON slow-roll (runout) vectors subtracted from the shaft pair; '
+                                 '~/slow_roll/capture writes it')
+        self.slow_roll_frames = declare(self, 'slow_roll_frames', 10, 'Shaft frames averaged by ~/slow_roll/capture', low=1, high=10000)
         self.stale_timeout = declare(self, 'stale_timeout', 2.0, 'Seconds without input before a channel goes STALE', low=0.1, high=3600.0)
         self.orders = self._validate_orders(orders)
         try:
-            self.slow_roll = SlowRoll.load(slow_roll_file) if slow_roll_file else None
+            self.slow_roll = SlowRoll.load(slow_roll_file) if slow_roll_file and Path(slow_roll_file).exists() else None
+            if slow_roll_file and self.slow_roll is None:
+                self.get_logger().warning(f'{slow_roll_file}: no slow-roll file yet: shaft not compensated until '
+                                          '~/slow_roll/capture writes it')
             self.channels = {
                 'shaft': Channel('shaft', Averager(avg_k, avg_mode)),
                 'bearing': Channel('bearing', Averager(avg_k, avg_mode)),
@@ -118,6 +125,9 @@ class FvsNode(Node):
         self.create_subscription(Float64MultiArray, C.BEARING_VELOCITY.name, lambda m: self.on_frame('bearing', m), qos_profile(C.FRAME_QOS))
         self.create_subscription(Float64, C.SPEED.name, self.on_speed, qos_profile(C.SPEED.qos))
         self.add_on_set_parameters_callback(self._on_set)
+        self._capture: list | None = None          # shaft spectra being captured as slow roll
+        self.create_service(Trigger, '~/slow_roll/capture', self.srv_capture)
+        self.create_service(Trigger, '~/slow_roll/clear', self.srv_clear)
         self.create_timer(1.0, self.publish_diagnostics)
         self.latencies: list[float] = []   # seconds from receipt to publish, for benchmarks
 
@@ -155,12 +165,50 @@ class FvsNode(Node):
                     for ch in self.channels.values():
                         ch.averager = Averager(int(k), mode)
                 elif p.name == 'slow_roll_file':
-                    self.slow_roll = SlowRoll.load(p.value) if p.value else None
-                    for ch in self.channels.values():
-                        ch.averager.reset()
+                    if self._capture is None:   # while capturing, the file is the capture's destination
+                        self.slow_roll = SlowRoll.load(p.value) if p.value else None
+                        for ch in self.channels.values():
+                            ch.averager.reset()
+                elif p.name == 'slow_roll_frames':
+                    self.slow_roll_frames = int(p.value)
             except (ValueError, FvsError) as exc:
                 return SetParametersResult(successful=False, reason=f'{p.name}: {exc}')
         return SetParametersResult(successful=True)
+
+    # -- slow roll (runout) capture
+
+    def srv_capture(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        """Average the next ``slow_roll_frames`` shaft frames (run the rotor at slow roll now) into
+        the runout vectors, subtract them from then on, and write ``slow_roll_file`` if set."""
+        self._capture = []
+        res.success = True
+        res.message = f'capturing the slow-roll vectors from the next {self.slow_roll_frames} shaft frames'
+        self.get_logger().info(res.message)
+        return res
+
+    def srv_clear(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self._capture = None
+        self.slow_roll = None
+        self.channels['shaft'].averager.reset()
+        res.success, res.message = True, 'slow-roll compensation off'
+        return res
+
+    def _captured(self, spec) -> None:
+        self._capture.append(spec)
+        if len(self._capture) < self.slow_roll_frames:
+            return
+        self.slow_roll = SlowRoll.capture(self._capture)
+        self._capture = None
+        self.channels['shaft'].averager.reset()
+        path = self.get_parameter('slow_roll_file').value
+        where = ''
+        if path:
+            try:
+                self.slow_roll.save(path)
+                where = f', saved to {path}'
+            except OSError as exc:
+                where = f'; not saved ({exc})'
+        self.get_logger().info(f'slow-roll vectors captured from {self.slow_roll_frames} shaft frames{where}')
 
     # -- inputs
 
@@ -273,12 +321,20 @@ class FvsNode(Node):
             f1, src, flags = self._choose_f1(ch, speed_hdr, samples, last.fs)
             if not has_kp:
                 flags |= int(C.Flags.KEYPHASOR_LOST)
+            # Runout is a displacement-probe artefact: only the shaft pair is compensated, and
+            # not while its slow-roll vectors are being captured.
+            compensate = ch.name == 'shaft' and self._capture is None
             spec = full_vector_spectrum(samples[:, 0], samples[:, 1], last.fs, f1, self.orders,
                                         keyphasor_angle=angle if has_kp else 0.0, method=self.method,
-                                        slow_roll=self.slow_roll)
+                                        slow_roll=self.slow_roll if compensate else None)
         except FvsError as exc:
             self._reject(ch, str(exc))
             return
+        if ch.name == 'shaft' and self._capture is not None:
+            if has_kp:
+                self._captured(spec)
+            else:
+                self._warn(ch, 'slow-roll capture needs the keyphasor: frame not captured')
         ch.f1_source = src
         out = ch.averager.add(spec)
         if out is None:

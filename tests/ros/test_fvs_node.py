@@ -216,3 +216,40 @@ def test_wrong_parameter_type_is_a_value_error(context, namespace):
     """`-p orders:=abc` (a string where a list is expected) is a clean ValueError naming it."""
     with pytest.raises(ValueError, match="'orders'"):
         FvsNode(context=context, namespace=namespace, parameter_overrides=[Parameter('orders', value='abc')])
+
+
+def test_slow_roll_captured_by_service_is_subtracted_from_the_shaft_pair_only(context, executor, namespace, tmp_path):
+    """Runout (keyphasor-locked 1X and 2X) is captured at 300 rpm through ~/slow_roll/capture and
+    saved; at 1800 rpm the shaft spectrum of signal + runout then equals the signal's own
+    features, while the bearing pair (no runout there) is left untouched."""
+    from std_srvs.srv import Trigger
+
+    from fvs_node.fvs import SlowRoll, full_vector_spectrum
+    from rotor_common.synthetic import DEFAULT_HARMONICS, harmonic_xy
+
+    runout = ((1.0, 3e-6, 0.4, 2e-6, 1.9), (2.0, 1.5e-6, -0.8, 1e-6, 0.2))
+    path = tmp_path / 'runout.json'
+    rig, fvs = _setup(context, executor, namespace, slow_roll_file=str(path), slow_roll_frames=4)
+    cli = rig.create_client(Trigger, f'{fvs.get_fully_qualified_name()}/slow_roll/capture')
+    assert cli.wait_for_service(timeout_sec=5)
+    fut = cli.call_async(Trigger.Request())
+    spin_until(executor, fut.done, what='capture service')
+    assert fut.result().success
+    for h, s in synthetic_frames(4, rpm=300.0, harmonics=runout, offset=(0.0, 0.0)):
+        rig.shaft.publish(C.encode_frame(h, s))
+    spin_until(executor, lambda: path.is_file(), what='slow-roll file written')
+    assert set(SlowRoll.load(path).order) >= {1.0, 2.0}
+    n = len(rig.spectra['shaft'])
+    w = RPM * 2 * math.pi / 60
+    frames = list(synthetic_frames(3, rpm=RPM, harmonics=DEFAULT_HARMONICS + runout, offset=(0.0, 0.0)))
+    for (h, s), (_, clean) in zip(frames, synthetic_frames(3, rpm=RPM, offset=(0.0, 0.0))):
+        rig.shaft.publish(C.encode_frame(h, s))
+        rig.bearing.publish(C.encode_frame(h, clean))
+    spin_until(executor, lambda: len(rig.spectra['shaft']) >= n + 3 and len(rig.spectra['bearing']) >= 3, what='spectra')
+    h, clean = next(iter(synthetic_frames(1, rpm=RPM, offset=(0.0, 0.0))))
+    truth = full_vector_spectrum(clean[:, 0], clean[:, 1], h.fs, w / (2 * math.pi), list(rig.spectra['shaft'][-1].column('order')),
+                                 keyphasor_angle=h.keyphasor_angle)
+    for pair in ('shaft', 'bearing'):
+        sp = rig.spectra[pair][-3]
+        np.testing.assert_allclose(sp.column('Ra'), truth.Ra, rtol=0, atol=1e-12, err_msg=pair)
+        np.testing.assert_allclose(sp.column('Rb'), truth.Rb, rtol=0, atol=1e-12, err_msg=pair)
