@@ -243,6 +243,23 @@ def _geometry(rig: dict[str, Any], options: Any) -> Geometry:
     return Geometry.from_rig_config(doc)
 
 
+def _longest_steady(speeds: np.ndarray, tol: float = 0.01) -> tuple[int, int]:
+    """[i0, i1) of the longest run of consecutive frames whose speeds all lie within ``tol``
+    of the run's middle speed (a steady dwell), earliest first on ties."""
+    best = (0, 0)
+    i = 0
+    n = len(speeds)
+    while i < n:
+        j, lo, hi = i + 1, speeds[i], speeds[i]
+        while j < n and max(hi, speeds[j]) - min(lo, speeds[j]) <= tol * (max(hi, speeds[j]) + min(lo, speeds[j])):
+            lo, hi = min(lo, speeds[j]), max(hi, speeds[j])
+            j += 1
+        if j - i > best[1] - best[0]:
+            best = (i, j)
+        i = j
+    return best
+
+
 def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnoser, baseline: Baseline | None) -> dict[str, Any]:
     """The summary document (see the README for its fields)."""
     verdicts = pipe.verdicts
@@ -254,11 +271,12 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
         if not tr.spectra:
             continue
         sp = np.array(tr.speeds)
-        mid = float(np.median(sp))
-        steady = [s for s, w in zip(tr.spectra, sp) if abs(w - mid) <= 0.01 * mid]
         rpm = sp * 60 / (2 * math.pi)
-        if len(steady) >= max(3, len(sp) // 4):
-            over = f'steady frames (within 1 % of the median speed, {np.median(rpm):.0f} rpm)'
+        i0, i1 = _longest_steady(sp)
+        if i1 - i0 >= 3:
+            steady = tr.spectra[i0:i1]
+            over = (f'the steady frames ({i1 - i0} consecutive frames within 1 % of {np.median(rpm[i0:i1]):.0f} rpm'
+                    + ('' if i1 - i0 == len(sp) else f', {tr.times[i0]:.1f}-{tr.times[i1 - 1]:.1f} s') + ')')
         else:
             steady = tr.spectra
             over = f'all frames (the speed varies: {rpm.min():.0f}-{rpm.max():.0f} rpm; no steady part)'
@@ -291,8 +309,9 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
         # The worst (smoothed) frame of the recording, where and when it was, and the last zone:
         # a run-up's zone is its peak, and a bad last frame does not hide it.
         tr = pipe.trace[ch]
-        judged = [(t, w, z) for t, w, ind in zip(tr.times, tr.speeds, tr.zone_values)
-                  if ind and (z := zones(ch, ind, d.cfg, d.geometry)) is not None and math.isfinite(z.value)]
+        bad = int(C.Flags.SATURATED | C.Flags.SENSOR_FAULT | C.Flags.INVALID_SAMPLES)   # not a vibration level
+        judged = [(t, w, z) for t, w, ind, fl in zip(tr.times, tr.speeds, tr.zone_values, tr.flags)
+                  if ind and not fl & bad and (z := zones(ch, ind, d.cfg, d.geometry)) is not None and math.isfinite(z.value)]
         if not judged:
             st = d.channels.get(ch)
             if st is None or not st.history:

@@ -123,9 +123,12 @@ def _validate(cfg: Mapping[str, Any]) -> None:
     positive('debounce.clear_frames', cfg['debounce']['clear_frames'])
     positive('smoothing_frames', cfg['smoothing_frames'])
     positive('baseline.band_rpm', cfg['baseline']['band_rpm'])
-    for key in ('sigma', 'ratio', 'sync_rise', 'sync_drop', 'fractional_min', 'h2_min_excess'):
+    for key in ('ratio', 'sync_rise', 'sync_drop'):
         positive(f'baseline.{key}', cfg['baseline'][key])
-    positive('min_snr', cfg['min_snr'], -1e-300)
+    for key, value in (('baseline.sigma', cfg['baseline']['sigma']), ('baseline.fractional_min', cfg['baseline']['fractional_min']),
+                       ('baseline.h2_min_excess', cfg['baseline']['h2_min_excess']), ('min_snr', cfg['min_snr'])):
+        if not value >= 0:
+            raise ConfigError(f'diagnosis setting {key!r} must be >= 0, got {value!r}')
     duty = cfg['contact_duty']
     if not 0 <= duty['mild'] < duty['moderate'] < duty['severe'] <= 1:
         raise ConfigError('contact_duty: need 0 <= mild < moderate < severe <= 1')

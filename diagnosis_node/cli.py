@@ -84,14 +84,17 @@ def _analyze_job(job: tuple) -> tuple[str, dict | None, str]:
             raise
         return path, None, f'internal error: {type(exc).__name__}: {exc}'
     out = _out_dir(a, path, sub)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / 'summary.json').write_text(json.dumps(summary, indent=1, allow_nan=False))
-    if a.learn_baseline:
-        bl = d.stop_learning()
-        if bl is None or bl.empty:
-            return path, None, 'no frame to learn a baseline from'
-        bl.source = str(path)
-        bl.save(a.learn_baseline)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'summary.json').write_text(json.dumps(summary, indent=1, allow_nan=False))
+        if a.learn_baseline:
+            bl = d.stop_learning()
+            if bl is None or bl.empty:
+                return path, None, 'no frame to learn a baseline from'
+            bl.source = str(path)
+            bl.save(a.learn_baseline)
+    except OSError as exc:
+        return path, None, f'cannot write the output: {exc}'
     text = human(summary) + f'\n  summary: {out / "summary.json"}' + (f'; baseline written to {a.learn_baseline}' if a.learn_baseline else '')
     return path, summary, text
 

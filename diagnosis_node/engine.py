@@ -190,6 +190,10 @@ def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg
     frac = ind.get('frac', math.nan)
     t_frac = max(thr('frac', b['fractional_min']), b['fractional_min'])
     fractional = math.isfinite(frac) and math.isfinite(t_frac) and frac > t_frac
+    if fractional and _sweeping(ind, cfg):
+        f.append(Finding('fractional_growth', channel, frac, t_frac, 0, 'info',
+                         'fractional harmonics above healthy, not judged: the speed changes too fast within a frame'))
+        fractional = False
     if fractional:
         f.append(Finding('fractional_growth', channel, frac, t_frac, 1, 'rub', 'fractional harmonics above healthy'))
         rub += 1
@@ -229,6 +233,14 @@ def _baseline_rules(channel: str, ind: Mapping[str, float], band: BandStats, cfg
     return (grade if rub else 0), cls
 
 
+def _sweeping(ind: Mapping[str, float], cfg: Mapping[str, Any]) -> bool:
+    """Whether the speed changed by more than ``max_speed_change`` since the previous frame: the
+    1X and its harmonics then smear over each frame (the FVS assumes one speed per frame) and
+    leak into the fractional orders between them, so fractional content is not evidence."""
+    ch = ind.get('speed_change', math.nan)
+    return math.isfinite(ch) and ch > cfg['max_speed_change']
+
+
 def _absolute_rules(channel: str, ind: Mapping[str, float], omega: float, cfg: Mapping[str, Any],
                     temporal: Mapping[str, float], f: list[Finding]) -> tuple[int, str]:
     a = cfg['absolute']
@@ -248,7 +260,8 @@ def _absolute_rules(channel: str, ind: Mapping[str, float], omega: float, cfg: M
         check('h1_over_h2', 1 / h2 if h2 and math.isfinite(h2) else math.nan, a['h1_over_h2'],
               '1X/2X < 5 below the critical speed (paper 4.1.2)', above=False)
     frac, high = ind.get('frac', math.nan), ind.get('high', math.nan)
-    if math.isfinite(frac) and math.isfinite(high) and frac > a['fractional'] and high > a['fractional_high']:
+    if math.isfinite(frac) and math.isfinite(high) and frac > a['fractional'] and high > a['fractional_high'] \
+            and not _sweeping(ind, cfg):
         fired.append(('fractional_high', frac, a['fractional'], 1, 'fractional with high-order harmonics (paper 4.2)'))
     check('clipping', ind.get('clip', math.nan), a['clipping'], 'waveform clipping > 10 % of peak (paper 4.2)')
     check('irregularity', ind.get('irregularity', math.nan), a['irregularity'], 'waveform irregularity > 50 % (paper 4.2)', level=2)
@@ -361,6 +374,7 @@ def zones(channel: str, ind: Mapping[str, float], cfg: Mapping[str, Any], geomet
 @dataclass
 class _ChannelState:
     history: deque
+    speeds: deque = field(default_factory=deque)      # the speed of each frame in ``history``, rad/s
     last_alpha: float = math.nan
     runup: deque = field(default_factory=lambda: deque(maxlen=20))
     rb_signs: deque = field(default_factory=lambda: deque(maxlen=10))
@@ -409,6 +423,7 @@ class Diagnoser:
             deb.history = deque(deb.history, maxlen=max(deb.raise_frames, deb.clear_frames))
         for st in self.channels.values():
             st.history = deque(st.history, maxlen=int(self.cfg['smoothing_frames']))
+            st.speeds = deque(st.speeds, maxlen=int(self.cfg['smoothing_frames']))
         self.set_geometry(self.geometry)
 
     # -- baseline learning
@@ -446,7 +461,8 @@ class Diagnoser:
             raise ValueError(f'channel must be one of {CHANNELS}, got {channel!r}')
         st = self.channels.get(channel)
         if st is None:
-            st = self.channels[channel] = _ChannelState(deque(maxlen=int(self.cfg['smoothing_frames'])))
+            k = int(self.cfg['smoothing_frames'])
+            st = self.channels[channel] = _ChannelState(deque(maxlen=k), deque(maxlen=k))
         if not (math.isfinite(speed_rad_s) and speed_rad_s >= self.cfg['min_speed_rad_s']):
             st.assessment = None
             return None
@@ -455,6 +471,7 @@ class Diagnoser:
                                min_contact_fraction=self.cfg['contact_duty']['min_fraction'],
                                noise_margin=self.cfg['contact_duty']['noise_margin'])
         st.history.append(ind)
+        st.speeds.append(speed_rad_s)
         st.frames += 1
         sm = smooth(list(st.history))
         temporal = self._temporal(st, ind, speed_rad_s)
@@ -466,7 +483,11 @@ class Diagnoser:
             b = self.cfg['baseline']
             band = self.baseline.lookup(channel, speed_rad_s, b['min_frames'], b['max_band_distance'])
             env = self.baseline.neighbourhood(channel, speed_rad_s, b['min_frames'], b['max_band_distance'])
-            h1 = self.baseline.healthy_at(channel, speed_rad_s, 'Ra1', b['min_frames'], b['max_band_distance'])
+            # The healthy 1X over the same frames as the smoothed 1X (power average at each
+            # frame's own speed): in a run-up or coast-down the smoothing window spans speeds.
+            hs = [h for w in st.speeds
+                  if math.isfinite(h := self.baseline.healthy_at(channel, w, 'Ra1', b['min_frames'], b['max_band_distance']))]
+            h1 = math.sqrt(sum(h * h for h in hs) / len(hs)) if hs else math.nan
         level, cls, mode, findings = evaluate_channel(channel, sm, band, self.cfg, temporal, env, h1)
         st.assessment = ChannelAssessment(channel, level, cls, mode, tuple(findings), sm, speed_rad_s, t_s)
         return st.assessment
@@ -483,11 +504,14 @@ class Diagnoser:
           when they span >= 100 rpm of strictly increasing speed (4.1.2: a run-up).
         """
         out: dict[str, float] = {}
+        prev = st.speeds[-2] if len(st.speeds) >= 2 else math.nan
+        out['speed_change'] = abs(speed - prev) / speed if math.isfinite(prev) and speed > 0 else math.nan
         a = ind.get('alpha1', math.nan)
         r1 = ind.get('ratio1', math.nan)
-        out['angle_jump_deg'] = math.degrees(_wrap_pi(a - st.last_alpha)) if math.isfinite(a) and math.isfinite(st.last_alpha) \
-            and math.isfinite(r1) and abs(r1) <= CIRCLE_RATIO else math.nan
-        st.last_alpha = a
+        defined = math.isfinite(a) and math.isfinite(r1) and abs(r1) <= CIRCLE_RATIO   # alpha means something
+        out['angle_jump_deg'] = math.degrees(_wrap_pi(a - st.last_alpha)) if defined and math.isfinite(st.last_alpha) \
+            else math.nan
+        st.last_alpha = a if defined else math.nan
         if math.isfinite(r1) and abs(r1) > 0.05:
             st.rb_signs.append(1 if r1 > 0 else -1)
         s = list(st.rb_signs)
@@ -562,11 +586,17 @@ class Diagnoser:
         return out
 
     def forget(self, channel: str) -> None:
-        """Drop a channel's latest assessment (its input went stale)."""
+        """Drop a channel's latest assessment and its cross-frame state (its input went stale or
+        a frame was bad): smoothing, angle jumps, precession signs and the run-up slope restart
+        from the next good frame instead of spanning the gap."""
         st = self.channels.get(channel)
         if st is not None:
             st.assessment = None
             st.history.clear()
+            st.speeds.clear()
+            st.last_alpha = math.nan
+            st.runup.clear()
+            st.rb_signs.clear()
 
     def interrupt(self) -> None:
         """Every input stopped: the open episode ends at its last alarmed frame, and the debounce

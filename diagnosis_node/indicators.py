@@ -47,6 +47,8 @@ INDICATOR_DOCS: Mapping[str, tuple[str, str]] = {
                        'ellipse is close to a circle)', '4.1'),
     'rb1_sign_changes': ('sign changes of Rb(1X) over the last 10 frames (precession reversals)', '4.1.2'),
     'slope_3x': ('least-squares slope of 3X/1X per 100 rpm over the last 20 frames of a run-up', '4.1.2'),
+    'speed_change': ('relative speed change since the previous frame (fractional rules are off above '
+                     '`max_speed_change`)', '-'),
 }
 
 #: |Rb|/Ra above which an order's ellipse is "close to a circle" (paper 4.1): its major-axis

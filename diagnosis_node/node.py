@@ -276,7 +276,12 @@ class DiagnosisNode(Node):
         except C.ContractError as exc:
             self._error(ch, f'bad frame: {exc}')
             return
-        problem = frame_problem(frame.samples)
+        # With spectra from fvs_node, a frame only adds the time-domain indicators to its own
+        # spectrum (fvs_node may assemble short frames into windows): only NaN or a wrong
+        # layout is an error then; the node computes the FVS itself only when 'internal'.
+        problem = frame_problem(frame.samples) if self.fvs_source == 'internal' else \
+            (frame_problem(frame.samples) if frame.samples.ndim != 2 or frame.samples.shape[1] != 2
+             or not np.all(np.isfinite(frame.samples)) else None)
         if problem is not None:
             self._error(ch, f'{problem}: frame not judged')
             self.d.forget(ch)

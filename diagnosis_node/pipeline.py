@@ -43,6 +43,9 @@ class ChannelTrace:
 
 #: The shortest frame judged (samples per channel).
 MIN_FRAME = 16
+#: A gap in the recording longer than this (s) resets the debounce and the open episode, as
+#: diagnosis_node does when its inputs go STALE (its default ``stale_timeout``).
+GAP_RESET_S = 1.5
 
 
 def frame_problem(samples: np.ndarray) -> str | None:
@@ -67,8 +70,11 @@ class FramePipeline:
         Keep every frame's FVS (for the summary's averages and reports).
     """
 
-    def __init__(self, diagnoser: Diagnoser, channels: tuple[str, ...], *, method: str = 'ls', keep_spectra: bool = True) -> None:
+    def __init__(self, diagnoser: Diagnoser, channels: tuple[str, ...], *, method: str = 'ls', keep_spectra: bool = True,
+                 gap_reset_s: float = GAP_RESET_S) -> None:
         self.d = diagnoser
+        self.gap_reset_s = gap_reset_s
+        self._last_t: float | None = None
         self.channels = tuple(channels)
         self.method = method
         self.keep = keep_spectra
@@ -143,6 +149,10 @@ class FramePipeline:
         return self._complete(channel, header.sample_index, t)
 
     def _complete(self, channel: str, index: int, t: float) -> Verdict | None:
+        if self._last_t is not None and t - self._last_t > self.gap_reset_s:
+            self.d.interrupt()            # every input stopped for longer than the node's stale timeout
+            self._pending.clear()
+        self._last_t = t if self._last_t is None else max(self._last_t, t)
         got = self._pending.setdefault(index, set())
         got.add(channel)
         if not set(self.channels) <= got:
@@ -204,4 +214,4 @@ def average_spectrum(spectra: list[FullVectorSpectrum]) -> dict[str, Any]:
             'frames': len(spectra)}
 
 
-__all__ = ['ChannelTrace', 'FramePipeline', 'MIN_FRAME', 'average_spectrum', 'frame_problem']
+__all__ = ['ChannelTrace', 'FramePipeline', 'GAP_RESET_S', 'MIN_FRAME', 'average_spectrum', 'frame_problem']

@@ -641,7 +641,7 @@ def write_report(analysis, out: str | Path, *, progress: bool = True, check_pape
         jobs.append(('full spectrum', lambda: fig_full_spectrum(out, series)))
     if kept and peak_specs:
         jobs.append(('orbits', lambda: fig_orbits(out, kept, peak_specs, d.geometry)))
-    if 'shaft' in series:
+    if 'shaft' in series and np.any(np.isfinite(series['shaft'].dc)):     # spectra-only bags have no DC position
         jobs.append(('centerline', lambda: fig_centerline(out, series['shaft'], d.geometry)))
     if varying:
         wn = d.geometry.first_critical_speed_rad_s

@@ -147,6 +147,9 @@ class FvsNode(Node):
                     self.orders = self._validate_orders(p.value)
                     for ch in self.channels.values():
                         self._reset_buffer(ch)   # averages over the old orders cannot continue
+                    if self._capture is not None:
+                        self._capture = None
+                        self.get_logger().warning('orders changed: slow-roll capture cancelled, call ~/slow_roll/capture again')
                 elif p.name == 'method':
                     if p.value not in METHODS:
                         raise ValueError(f'method must be one of {METHODS}')
@@ -166,7 +169,8 @@ class FvsNode(Node):
                         ch.averager = Averager(int(k), mode)
                 elif p.name == 'slow_roll_file':
                     if self._capture is None:   # while capturing, the file is the capture's destination
-                        self.slow_roll = SlowRoll.load(p.value) if p.value else None
+                        # as at start-up, a file that does not exist yet is where a capture will write
+                        self.slow_roll = SlowRoll.load(p.value) if p.value and Path(p.value).exists() else None
                         for ch in self.channels.values():
                             ch.averager.reset()
                 elif p.name == 'slow_roll_frames':
@@ -197,6 +201,7 @@ class FvsNode(Node):
         self._capture.append(spec)
         if len(self._capture) < self.slow_roll_frames:
             return
+        rpm = float(np.median([s.f1_hz for s in self._capture])) * 60
         self.slow_roll = SlowRoll.capture(self._capture)
         self._capture = None
         self.channels['shaft'].averager.reset()
@@ -208,7 +213,7 @@ class FvsNode(Node):
                 where = f', saved to {path}'
             except OSError as exc:
                 where = f'; not saved ({exc})'
-        self.get_logger().info(f'slow-roll vectors captured from {self.slow_roll_frames} shaft frames{where}')
+        self.get_logger().info(f'slow-roll vectors captured from {self.slow_roll_frames} shaft frames at {rpm:.0f} rpm{where}')
 
     # -- inputs
 
@@ -321,20 +326,21 @@ class FvsNode(Node):
             f1, src, flags = self._choose_f1(ch, speed_hdr, samples, last.fs)
             if not has_kp:
                 flags |= int(C.Flags.KEYPHASOR_LOST)
-            # Runout is a displacement-probe artefact: only the shaft pair is compensated, and
-            # not while its slow-roll vectors are being captured.
-            compensate = ch.name == 'shaft' and self._capture is None
-            spec = full_vector_spectrum(samples[:, 0], samples[:, 1], last.fs, f1, self.orders,
-                                        keyphasor_angle=angle if has_kp else 0.0, method=self.method,
-                                        slow_roll=self.slow_roll if compensate else None)
+            # Runout is a displacement-probe artefact: only the shaft pair is compensated.
+            shaft = ch.name == 'shaft'
+            kp = angle if has_kp else 0.0
+            spec = full_vector_spectrum(samples[:, 0], samples[:, 1], last.fs, f1, self.orders, keyphasor_angle=kp,
+                                        method=self.method, slow_roll=self.slow_roll if shaft else None)
+            if shaft and self._capture is not None:
+                if has_kp:   # the capture needs the raw phasors (the published spectrum keeps the old compensation)
+                    raw = spec if self.slow_roll is None else full_vector_spectrum(
+                        samples[:, 0], samples[:, 1], last.fs, f1, self.orders, keyphasor_angle=kp, method=self.method)
+                    self._captured(raw)
+                else:
+                    self._warn(ch, 'slow-roll capture needs the keyphasor: frame not captured')
         except FvsError as exc:
             self._reject(ch, str(exc))
             return
-        if ch.name == 'shaft' and self._capture is not None:
-            if has_kp:
-                self._captured(spec)
-            else:
-                self._warn(ch, 'slow-roll capture needs the keyphasor: frame not captured')
         ch.f1_source = src
         out = ch.averager.add(spec)
         if out is None:

@@ -21,6 +21,12 @@ smoothing_frames: 3
 # (first_critical_speed_rad_s); this value is used only when rig/config has none (0: unknown).
 first_critical_speed_rad_s: 0.0
 
+# Fractional components (1/3X, 0.5X, 2/3X) are not judged when the speed changed by more than
+# this fraction since the previous frame: the FVS takes one speed per frame, and a fast sweep
+# smears 1X and its harmonics into the orders between them (a healthy 300 rpm/s coast-down,
+# 4 % per frame at 1500 rpm, showed 0.5X at 4-5 % of 1X).  2 %: 100 rpm/s above 1000 rpm.
+max_speed_change: 0.02
+
 # Frames below this speed are not judged (slow roll, start-up): rad/s.
 min_speed_rad_s: 20.0
 
@@ -57,7 +63,11 @@ baseline:
   # 1X above (1 + this) x the healthy 1X at this speed, with no fractional growth: "other"
   # (unbalance/looseness-like; the oil film's harmonics grow with the orbit).  Rub limits 1X:
   # on the suite's tuning part no rubbing case had 1X more than 3.4 % (shaft) or 8.3 % (housing)
-  # above healthy, while 25 % more unbalance raises 1X by 14-25 % (the oil film stiffens).
+  # above healthy.  25 % more unbalance raises the shaft 1X by only 9-25 % depending on speed
+  # (the oil film stiffens with the orbit), so a small unbalance change can stay under this
+  # threshold: then it reads "normal" unless its harmonics grow too (3 of 78 look-alike cases,
+  # all at 1600 rpm, read as mild rub without the clearance; README "Accuracy").  The stator
+  # limits 1X (no rub raised it more than 8 %), so the threshold cannot go much lower.
   sync_rise: 0.12
   # Level from the spectra (when the orbit rule cannot grade it): the stator limits 1X more the
   # longer it is in contact, and impacts add harmonics.  Chosen on the suite's tuning part only

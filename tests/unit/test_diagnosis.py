@@ -323,11 +323,14 @@ def test_accuracy_suite_command_writes_consistent_results(tmp_path, capsys):
         assert rows and all(row['label'] == 0 for row in rows)      # more unbalance, no contact
         assert m['lookalikes']['cases'] == len(rows)
         assert m['lookalikes']['rub_false_alarms'] == sum(row['pred'] > 0 for row in rows)
+        if s in ('shaft', 'both'):     # the orbit inside the clearance: more unbalance is never rub
+            assert m['lookalikes']['rub_false_alarms'] == 0, key
     assert 'held-out acc' in capsys.readouterr().out
 
 
 def test_every_indicator_is_in_the_readme_table_with_its_paper_section():
-    """The README's indicator table names every indicator of INDICATOR_DOCS (h2..h8 as a range)."""
+    """The README's indicator table names every indicator of INDICATOR_DOCS (h2..h8 as a range),
+    and every indicator has a paper section (or '-') in INDICATOR_DOCS."""
     from pathlib import Path
 
     from diagnosis_node.indicators import INDICATOR_DOCS
@@ -372,3 +375,24 @@ def test_temporal_indicators_angle_jump_sign_changes_and_3x_slope():
         x, y = frame([(1, 50e-6, 10e-6, 0.2, 0.0), (3, h3 * 50e-6, 2e-6, 0.4, 0.0)], f1=f1)
         a = d.update('shaft', table_of(x, y, f1), x, y, speed_rad_s=2 * np.pi * f1, t_s=0.2 * k)
     assert a.indicators['slope_3x'] == pytest.approx(0.05, rel=1e-3)
+
+
+def test_fractional_content_is_not_evidence_while_the_speed_sweeps():
+    """The same 0.5X growth over the healthy signature is rub evidence at steady speed, and only
+    'info' when the speed changes by 4 % per frame (a fast coast-down smears 1X into 0.5X)."""
+    d = Diagnoser(geometry=Geometry(first_critical_speed_rad_s=WN))
+    d.start_learning()
+    for k, f1 in enumerate(np.linspace(26.0, 31.0, 60)):      # healthy over 1560-1860 rpm
+        x, y = frame(HEALTHY, f1=f1, noise=0.2e-6, seed=200 + k)
+        d.update('shaft', table_of(x, y, f1), x, y, speed_rad_s=2 * np.pi * f1, t_s=0.2 * k)
+    bl = d.stop_learning()
+    sig = HEALTHY + [(0.5, 4e-6, 1e-6, 0.0, 0.0)]
+    for f1s, expect in (([30.0] * 4, True), ([30.5 * 0.96 ** k for k in range(4)], False)):
+        d = Diagnoser(geometry=Geometry(first_critical_speed_rad_s=WN), baseline=bl)
+        for k, f1 in enumerate(f1s):
+            x, y = frame(sig, f1=f1, noise=0.2e-6, seed=k)
+            a = d.update('shaft', table_of(x, y, f1), x, y, speed_rad_s=2 * np.pi * f1, t_s=0.2 * k)
+        assert a.mode == 'baseline'
+        rub = [f for f in a.findings if f.rule == 'fractional_growth' and f.kind == 'rub']
+        info = [f for f in a.findings if f.rule == 'fractional_growth' and f.kind == 'info']
+        assert bool(rub) is expect and bool(info) is not expect
