@@ -4,7 +4,7 @@ rosbag2_bagfile_information:
   duration:
     nanoseconds: 2200000001
   starting_time:
-    nanoseconds_since_epoch: 1797368016806748338
+    nanoseconds_since_epoch: 1797370153828720090
   message_count: 37
   topics_with_message_count:
   - topic_metadata:
@@ -75,7 +75,7 @@ rosbag2_bagfile_information:
   files:
   - path: sample-healthy-1800_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797368016806748338
+      nanoseconds_since_epoch: 1797370153828720090
     duration:
       nanoseconds: 2200000001
     message_count: 37

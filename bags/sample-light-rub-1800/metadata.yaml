@@ -4,7 +4,7 @@ rosbag2_bagfile_information:
   duration:
     nanoseconds: 2200000001
   starting_time:
-    nanoseconds_since_epoch: 1797368017124715775
+    nanoseconds_since_epoch: 1797370154140349043
   message_count: 37
   topics_with_message_count:
   - topic_metadata:
@@ -75,7 +75,7 @@ rosbag2_bagfile_information:
   files:
   - path: sample-light-rub-1800_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797368017124715775
+      nanoseconds_since_epoch: 1797370154140349043
     duration:
       nanoseconds: 2200000001
     message_count: 37

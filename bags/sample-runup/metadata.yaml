@@ -4,7 +4,7 @@ rosbag2_bagfile_information:
   duration:
     nanoseconds: 7800000001
   starting_time:
-    nanoseconds_since_epoch: 1797368017798519561
+    nanoseconds_since_epoch: 1797370154792338350
   message_count: 121
   topics_with_message_count:
   - topic_metadata:
@@ -75,7 +75,7 @@ rosbag2_bagfile_information:
   files:
   - path: sample-runup_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797368017798519561
+      nanoseconds_since_epoch: 1797370154792338350
     duration:
       nanoseconds: 7800000001
     message_count: 121
