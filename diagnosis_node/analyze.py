@@ -243,6 +243,10 @@ def _geometry(rig: dict[str, Any], options: Any) -> Geometry:
     return Geometry.from_rig_config(doc)
 
 
+def _zone_doc(z) -> dict[str, Any]:
+    return {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits)}
+
+
 def _longest_steady(speeds: np.ndarray, tol: float = 0.01) -> tuple[int, int]:
     """[i0, i1) of the longest run of consecutive frames whose speeds all lie within ``tol``
     of the run's middle speed (a steady dwell), earliest first on ties."""
@@ -318,11 +322,11 @@ def summarize(path: str | Path, stream: Stream, pipe: FramePipeline, d: Diagnose
                 continue
             from .indicators import smooth
             z = zones(ch, smooth(list(st.history)), d.cfg, d.geometry)
-            zone[ch] = {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits)}
+            zone[ch] = _zone_doc(z)
             continue
         t, w, z = max(judged, key=lambda j: j[2].value)
-        zone[ch] = {'quantity': z.quantity, 'value': z.value, 'unit': z.unit, 'zone': z.zone, 'limits': list(z.limits),
-                    'at_t_s': round(t, 4), 'at_rpm': round(w * 60 / (2 * math.pi), 1), 'last_zone': judged[-1][2].zone}
+        zone[ch] = {**_zone_doc(z), 'at_t_s': round(t, 4), 'at_rpm': round(w * 60 / (2 * math.pi), 1),
+                    'last_zone': judged[-1][2].zone}
     if not len(speeds):
         frame_speeds = np.array([w for tr in pipe.trace.values() for w in tr.speeds if math.isfinite(w)])
         if len(frame_speeds) and np.all(frame_speeds < d.cfg['min_speed_rad_s']):

@@ -40,7 +40,7 @@ from rotor_common.ros import declare, diag_level, qos_profile, run_node
 from .baseline import Baseline, BaselineError, ConfigError, default_config, flatten, load_config
 from .engine import LABELS, Diagnoser, Verdict, zones
 from .indicators import Geometry, smooth
-from .pipeline import FramePipeline, frame_problem
+from .pipeline import MIN_FRAME, FramePipeline, frame_problem
 
 CHANNEL_TOPICS = {'shaft': (C.SHAFT_DISPLACEMENT, C.FVS_SHAFT), 'bearing': (C.BEARING_VELOCITY, C.FVS_BEARING)}
 #: Indicators shown as KeyValues in the rub status (per channel).
@@ -70,7 +70,7 @@ def _coerce(key: str, default: Any, value: Any) -> Any:
                          f'got {v!r}')
 
     if isinstance(default, list):
-        seq = list(v for v in value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
+        seq = list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
         if seq is None:
             raise ValueError(f'parameter {key}: expected a list of numbers, got {value!r}')
         return [one(1.0, v) for v in seq]
@@ -279,9 +279,7 @@ class DiagnosisNode(Node):
         # With spectra from fvs_node, a frame only adds the time-domain indicators to its own
         # spectrum (fvs_node may assemble short frames into windows): only NaN or a wrong
         # layout is an error then; the node computes the FVS itself only when 'internal'.
-        problem = frame_problem(frame.samples) if self.fvs_source == 'internal' else \
-            (frame_problem(frame.samples) if frame.samples.ndim != 2 or frame.samples.shape[1] != 2
-             or not np.all(np.isfinite(frame.samples)) else None)
+        problem = frame_problem(frame.samples, MIN_FRAME if self.fvs_source == 'internal' else 1)
         if problem is not None:
             self._error(ch, f'{problem}: frame not judged')
             self.d.forget(ch)

@@ -48,10 +48,10 @@ MIN_FRAME = 16
 GAP_RESET_S = 1.5
 
 
-def frame_problem(samples: np.ndarray) -> str | None:
-    """Why a frame of samples (N x 2) cannot be judged, or None."""
-    if samples.ndim != 2 or samples.shape[1] != 2 or len(samples) < MIN_FRAME:
-        return f'frame of shape {samples.shape}: expected (N >= {MIN_FRAME}, 2)'
+def frame_problem(samples: np.ndarray, min_len: int = MIN_FRAME) -> str | None:
+    """Why a frame of samples (N x 2, N >= ``min_len``) cannot be judged, or None."""
+    if samples.ndim != 2 or samples.shape[1] != 2 or len(samples) < min_len:
+        return f'frame of shape {samples.shape}: expected (N >= {min_len}, 2)'
     if not np.all(np.isfinite(samples)):
         return 'NaN or inf samples'
     return None

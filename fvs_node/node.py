@@ -105,10 +105,7 @@ class FvsNode(Node):
         self.stale_timeout = declare(self, 'stale_timeout', 2.0, 'Seconds without input before a channel goes STALE', low=0.1, high=3600.0)
         self.orders = self._validate_orders(orders)
         try:
-            self.slow_roll = SlowRoll.load(slow_roll_file) if slow_roll_file and Path(slow_roll_file).exists() else None
-            if slow_roll_file and self.slow_roll is None:
-                self.get_logger().warning(f'{slow_roll_file}: no slow-roll file yet: shaft not compensated until '
-                                          '~/slow_roll/capture writes it')
+            self.slow_roll = self._load_slow_roll(slow_roll_file)
             self.channels = {
                 'shaft': Channel('shaft', Averager(avg_k, avg_mode)),
                 'bearing': Channel('bearing', Averager(avg_k, avg_mode)),
@@ -169,8 +166,7 @@ class FvsNode(Node):
                         ch.averager = Averager(int(k), mode)
                 elif p.name == 'slow_roll_file':
                     if self._capture is None:   # while capturing, the file is the capture's destination
-                        # as at start-up, a file that does not exist yet is where a capture will write
-                        self.slow_roll = SlowRoll.load(p.value) if p.value and Path(p.value).exists() else None
+                        self.slow_roll = self._load_slow_roll(p.value)
                         for ch in self.channels.values():
                             ch.averager.reset()
                 elif p.name == 'slow_roll_frames':
@@ -180,6 +176,17 @@ class FvsNode(Node):
         return SetParametersResult(successful=True)
 
     # -- slow roll (runout) capture
+
+    def _load_slow_roll(self, path: str) -> SlowRoll | None:
+        """The runout vectors of ``path``; None for no path, or for a file that does not exist
+        yet (where ``~/slow_roll/capture`` will write).  A bad file raises FvsError."""
+        if not path:
+            return None
+        if not Path(path).exists():
+            self.get_logger().warning(f'{path}: no slow-roll file yet: shaft not compensated until '
+                                      '~/slow_roll/capture writes it')
+            return None
+        return SlowRoll.load(path)
 
     def srv_capture(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         """Average the next ``slow_roll_frames`` shaft frames (run the rotor at slow roll now) into
